@@ -121,7 +121,9 @@ def _camera(table: dict, index: int, base: Path) -> CameraConfig:
     cam_id = _get(table, "id", where, int)
     where = f"cameras[id={cam_id}]"
     az = _in_range(_get(table, "azimuth_deg", where, float), 0.0, 360.0, f"{where}.azimuth_deg")
-    el = _in_range(_get(table, "elevation_deg", where, float), -90.0, 90.0, f"{where}.elevation_deg")
+    el = _in_range(
+        _get(table, "elevation_deg", where, float), -90.0, 90.0, f"{where}.elevation_deg"
+    )
     roll = _in_range(_get(table, "roll_deg", where, float), -180.0, 180.0, f"{where}.roll_deg")
     width = _get(table, "width", where, int)
     height = _get(table, "height", where, int)
@@ -129,7 +131,9 @@ def _camera(table: dict, index: int, base: Path) -> CameraConfig:
         raise SiteConfigError(f"{where}: resolution {width}x{height} must be positive")
     fov = _get(table, "fov_deg", where, list)
     if len(fov) != 2 or not all(0 < float(f) < 180 for f in fov):
-        raise SiteConfigError(f"{where}.fov_deg: expected [horizontal, vertical] in (0, 180), got {fov}")
+        raise SiteConfigError(
+            f"{where}.fov_deg: expected [horizontal, vertical] in (0, 180), got {fov}"
+        )
     try:
         K = np.asarray(_get(table, "K", where, list), dtype=float)
     except (TypeError, ValueError) as exc:

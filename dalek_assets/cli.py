@@ -1,0 +1,144 @@
+"""``dalek``: the command line of dalek-assets.
+
+    dalek site [--json]                         the resolved site and camera models
+    dalek simulate --preset demo --out DIR --seed N
+    dalek sql "select ..." [--format table|csv|json]
+    dalek demo                                  simulate + materialize everything, then report
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+from collections.abc import Sequence
+from datetime import date, datetime
+from pathlib import Path
+
+from dalek_assets.paths import default_archive, default_warehouse
+
+
+def _jsonable(value):
+    if isinstance(value, datetime | date):
+        return value.isoformat()
+    if isinstance(value, Path):
+        return str(value)
+    if hasattr(value, "tolist"):
+        return value.tolist()
+    return value
+
+
+def format_table(names: Sequence[str], rows: Sequence[Sequence], max_width: int = 60) -> str:
+    """A plain fixed-width text table (what a person reads in a terminal)."""
+
+    def cell(v) -> str:
+        s = "NULL" if v is None else str(_jsonable(v))
+        return s if len(s) <= max_width else s[: max_width - 1] + "…"
+
+    cells = [[cell(v) for v in row] for row in rows]
+    widths = [max([len(n), *(len(r[i]) for r in cells)]) for i, n in enumerate(names)]
+    line = "+-" + "-+-".join("-" * w for w in widths) + "-+"
+    out = [line, "| " + " | ".join(n.ljust(w) for n, w in zip(names, widths, strict=True)) + " |"]
+    out.append(line)
+    out += ["| " + " | ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)) + " |"
+            for r in cells]
+    out.append(line)
+    out.append(f"({len(rows)} row{'s' if len(rows) != 1 else ''})")
+    return "\n".join(out)
+
+
+def cmd_site(args) -> int:
+    from dalek_assets.calibration.report import site_report
+    from dalek_assets.site import load_site
+
+    report = site_report(load_site(args.site))
+    if args.json:
+        print(json.dumps(report, indent=2, default=_jsonable))
+        return 0
+    s = report["site"]
+    lat, lon = s["latitude_deg"], s["longitude_deg"]
+    print(f"{s['name']}: {abs(lat):.5f} {'N' if lat >= 0 else 'S'}, "
+          f"{abs(lon):.5f} {'E' if lon >= 0 else 'W'}, {s['height_m']:.1f} m, {s['timezone']}"
+          f"  ({s['source']})")
+    for cam in report["cameras"]:
+        print(f"  camera {cam['id']}: az {cam['azimuth_deg']:7.2f}  el {cam['elevation_deg']:5.1f}"
+              f"  roll {cam['roll_deg']:5.1f}  fov {cam['fov_deg'][0]:.0f}x{cam['fov_deg'][1]:.0f}"
+              f"  mask {cam['mask_path']}")
+    return 0
+
+
+def cmd_simulate(args) -> int:
+    from dalek_assets.synthetic.archive import simulate_archive
+
+    manifest = simulate_archive(Path(args.out), args.preset, seed=args.seed, site=args.site)
+    print(manifest.summary())
+    return 0
+
+
+def cmd_sql(args) -> int:
+    from dalek_assets.warehouse.store import Warehouse
+
+    names, rows = Warehouse(args.warehouse).query(args.query)
+    if args.format == "json":
+        print(json.dumps([dict(zip(names, map(_jsonable, r), strict=True)) for r in rows]))
+    elif args.format == "csv":
+        writer = csv.writer(sys.stdout)
+        writer.writerow(names)
+        writer.writerows([[_jsonable(v) for v in r] for r in rows])
+    else:
+        print(format_table(names, rows))
+    return 0
+
+
+def cmd_demo(args) -> int:
+    from dalek_assets.demo import run_demo
+
+    return run_demo(seed=args.seed, archive=Path(args.archive), warehouse=Path(args.warehouse))
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="dalek", description=__doc__.split("\n")[0])
+    parser.add_argument("--site", default=None, help="site TOML file (default: $DALEK_SITE or "
+                        "the packaged Dalek site)")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("site", help="print the resolved site and camera models")
+    p.add_argument("--json", action="store_true", help="machine-readable output")
+    p.set_defaults(func=cmd_site)
+
+    p = sub.add_parser("simulate", help="write a simulated raw video archive")
+    p.add_argument("--preset", default="demo", help="demo, week, month or five-months")
+    p.add_argument("--out", required=True, help="archive root folder")
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("sql", help="run SQL read-only against the warehouse")
+    p.add_argument("query")
+    p.add_argument("--warehouse", default=str(default_warehouse()))
+    p.add_argument("--format", choices=["table", "csv", "json"], default="table")
+    p.set_defaults(func=cmd_sql)
+
+    p = sub.add_parser("demo", help="simulate a small archive and materialize every asset")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--archive", default=str(default_archive()))
+    p.add_argument("--warehouse", default=str(default_warehouse()))
+    p.set_defaults(func=cmd_demo)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except Exception as exc:  # a clear one-line error for people; tracebacks with DALEK_DEBUG
+        import os
+
+        if os.environ.get("DALEK_DEBUG"):
+            raise
+        print(f"dalek {args.command}: error: {exc}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

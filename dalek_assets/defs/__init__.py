@@ -1,0 +1,2 @@
+"""Dagster definitions: partitions, resources, assets and schedules (thin wrappers over the
+pure functions in the science subpackages)."""

@@ -1,0 +1,35 @@
+"""Partitions of the asset graph: camera (static 1-8) x local day (site timezone)."""
+
+from __future__ import annotations
+
+from datetime import date
+
+import dagster as dg
+
+from dalek_assets.site import load_site
+
+ARCHIVE_START = "2023-11-01"
+
+_site = load_site()
+
+camera_partitions = dg.StaticPartitionsDefinition([str(c) for c in _site.camera_ids])
+day_partitions = dg.DailyPartitionsDefinition(start_date=ARCHIVE_START, timezone=_site.timezone)
+camera_day_partitions = dg.MultiPartitionsDefinition(
+    {"camera": camera_partitions, "day": day_partitions}
+)
+
+
+def camera_day_key(camera: int | str, day: date | str) -> dg.MultiPartitionKey:
+    """The Dagster key of a camera-day partition, printed as ``"<camera>|<YYYY-MM-DD>"``."""
+    day_str = day.isoformat() if isinstance(day, date) else str(day)
+    return dg.MultiPartitionKey({"camera": str(int(camera)), "day": day_str})
+
+
+def split_camera_day(key: str | dg.MultiPartitionKey) -> tuple[int, date]:
+    """``"3|2024-01-05"`` -> (3, date(2024, 1, 5))."""
+    if isinstance(key, dg.MultiPartitionKey):
+        dims = key.keys_by_dimension
+    else:
+        camera, day = str(key).split("|")
+        dims = {"camera": camera, "day": day}
+    return int(dims["camera"]), date.fromisoformat(dims["day"])

@@ -1,0 +1,30 @@
+"""Daily schedule: every morning (site time) materialize yesterday's camera-day partitions."""
+
+
+from datetime import timedelta
+
+import dagster as dg
+
+from dalek_assets.defs.ingest_assets import recording_efficiency, video_segments
+from dalek_assets.defs.partitions import camera_day_key, camera_partitions
+from dalek_assets.site import load_site
+
+camera_day_job = dg.define_asset_job(
+    "camera_day_job",
+    selection=dg.AssetSelection.assets(video_segments, recording_efficiency),
+    description="Every camera-day asset of one camera and one local day.",
+)
+
+
+@dg.schedule(
+    job=camera_day_job,
+    cron_schedule="0 7 * * *",
+    execution_timezone=load_site().timezone,
+    description="07:00 site time: one run per camera for the local day that just ended.",
+)
+def daily_camera_day_schedule(context: dg.ScheduleEvaluationContext):
+    tz = load_site().tz
+    yesterday = context.scheduled_execution_time.astimezone(tz).date() - timedelta(days=1)
+    for camera in camera_partitions.get_partition_keys():
+        key = camera_day_key(camera, yesterday)
+        yield dg.RunRequest(run_key=str(key), partition_key=key)

@@ -1,0 +1,96 @@
+"""``dalek demo``: simulate a small archive and materialize every asset for it.
+
+The runs go into the project's own Dagster instance (``dagster.yaml`` in the repository root), so
+a ``dagster dev`` started afterwards in the same folder shows the materialized partitions, and
+into the default warehouse, so ``dalek sql`` can query them at once.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import dagster as dg
+from dagster._core.instance.ref import InstanceRef
+
+from dalek_assets.cli import format_table
+from dalek_assets.defs.partitions import camera_day_key, camera_day_partitions
+from dalek_assets.defs.resources import ArchiveResource, SiteResource, WarehouseResource
+from dalek_assets.paths import project_root
+from dalek_assets.synthetic.archive import simulate_archive
+from dalek_assets.warehouse.store import Warehouse
+
+
+# Bad files are reported in the tables printed below; keep Dagster's console to errors.
+QUIET = {"loggers": {"console": {"config": {"log_level": "ERROR"}}}}
+
+
+@contextlib.contextmanager
+def project_instance() -> Iterator[dg.DagsterInstance]:
+    """``$DAGSTER_HOME``'s instance if set, else the repository's (what ``dagster dev`` uses)."""
+    if os.environ.get("DAGSTER_HOME"):
+        with dg.DagsterInstance.get() as instance:
+            yield instance
+        return
+    root = project_root()
+    # dagster.yaml's storage paths are relative to the repository root, as for `dagster dev`.
+    with contextlib.chdir(root):
+        ref = InstanceRef.from_dir(str(root / ".dagster"), config_dir=str(root))
+        with dg.DagsterInstance.from_ref(ref) as instance:
+            yield instance
+
+
+def run_demo(seed: int, archive: Path, warehouse: Path) -> int:
+    from dalek_assets.definitions import defs
+
+    t0 = time.monotonic()
+    archive, warehouse = archive.resolve(), warehouse.resolve()
+    manifest = simulate_archive(archive, "demo", seed=seed, overwrite=True)
+    print(manifest.summary())
+    print(f"simulated in {time.monotonic() - t0:.1f} s\n")
+
+    resources = {
+        "site": SiteResource(),
+        "archive": ArchiveResource(root=str(archive)),
+        "warehouse": WarehouseResource(root=str(warehouse)),
+    }
+    assets = list(defs.assets)
+    camera_day = dg.AssetSelection.assets(
+        *[a for a in assets if getattr(a, "partitions_def", None) == camera_day_partitions]
+    )
+    keys = [camera_day_key(c, d) for c in manifest.cameras for d in manifest.days]
+    with project_instance() as instance:
+        for key in keys:
+            t = time.monotonic()
+            result = dg.materialize(
+                assets, selection=camera_day, partition_key=str(key), instance=instance,
+                resources=resources, tags={"dalek/source": "demo"}, run_config=QUIET,
+            )
+            print(f"materialized camera-day {key}: run {result.run_id[:8]} "
+                  f"({time.monotonic() - t:.1f} s)")
+
+    wh = Warehouse(warehouse)
+    print()
+    for sql in (
+        "select status, count(*) as segments from video_segments group by status order by status",
+        "select camera, day, segments_ok, segments_bad, round(recorded_s) as recorded_s, "
+        "round(expected_s) as expected_s, round(efficiency, 4) as efficiency "
+        "from recording_efficiency order by camera, day",
+    ):
+        print(sql)
+        print(format_table(*wh.query(sql)))
+        print()
+    print(f"The demo samples {manifest.params['segments_per_hour']} x "
+          f"{manifest.params['segment_seconds']} s per sampled hour, so its efficiencies are "
+          "small by design; a real archive records whole schedule windows.\n")
+    print(f"archive:   {archive}\nwarehouse: {warehouse} (DuckDB catalogue {wh.db_path.name})")
+    print(f"done in {time.monotonic() - t0:.1f} s\n")
+    print("Next:")
+    print('  dalek sql "select * from video_segments where status <> \'ok\'"')
+    print(f"  duckdb -readonly {wh.db_path}       # any DuckDB client works too")
+    print(f"  cd {project_root()} && dagster dev    # then open http://localhost:3000 and "
+          "backfill from Assets > Materialize")
+    return 0

@@ -1,0 +1,573 @@
+"""Noise-sky simulator of the Dalek raw video archive, faults included.
+
+It writes what the recorder of the paper (section "The Dalek Infrared Camera Array") leaves on
+disk: per camera, 8-bit 640x512 mp4 segments at 10 fps on the sunshade recording schedule
+(appendix table, via :func:`dalek_assets.ingest.schedule.expected_windows`), laid out by the
+site's archive pattern, with the faults a real archive has:
+
+* recording gaps: a camera down for some hours (paper: uptime only stabilised in January 2024;
+  cameras 2 and 6 had USB cable failures), its segments never written;
+* missing segments, zero-byte files, truncated files (an mp4 cut at a fraction of its bytes,
+  which loses the index written last) and corrupt files (garbage bytes);
+* flat-field-correction (FFC) pauses: every few minutes the image freezes for 5-10 frames while
+  the camera overlays a green square in the top-right corner. The archive is 8-bit grey, so the
+  square is rendered as a bright uniform square (default 40x40 px, 10 px from the top and right
+  edges, level 240; see :class:`~dalek_assets.synthetic.presets.FFCParams`).
+
+The sky is noise only (objects come later): a per-camera background level with radial
+vignetting and fixed-pattern noise, plus temporal noise per frame. Temporal noise is not drawn
+pixel by pixel per frame; each camera pre-draws a small bank of noise frames and every output
+frame sums two randomly offset views of the bank (two saturating uint8 adds, ~0.1 ms), so the
+writer runs at the encoder's speed.
+
+The encoder shapes that noise: ``mp4v`` at OpenCV's default bit rate keeps only part of
+low-amplitude temporal noise (measured: 1.0 / 1.5 / 2.0 DN RMS in, 0.3 / 0.4 / 0.6 DN out after
+decoding), and above ~2.5 DN it switches to ~10x larger files at half the speed, so the presets
+stay at 1-2 DN. Measure noise on the decoded video, not from the manifest's ``noise_std``.
+
+Segments start on a ``segment_seconds`` grid in UTC (the 5-minute grid for 300 s) and are
+clipped to the schedule windows and to gaps, so a segment at a boundary is shorter.
+
+Reproducibility: the layout, faults and sky parameters are drawn from
+``numpy.random.default_rng([seed, stream, camera, ...])`` keyed by camera and day, so the same
+seed gives the same archive, and dropping a camera from the run leaves the others unchanged.
+The plan (:func:`plan_archive`) is pure and cheap; :func:`simulate_archive` writes it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import shutil
+from collections import Counter
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from datetime import UTC, date, datetime, time, timedelta
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from dalek_assets.ingest.archive import segment_path
+from dalek_assets.ingest.schedule import expected_windows
+from dalek_assets.site import SiteConfig, load_site
+from dalek_assets.synthetic.presets import FFCParams, Preset, get_preset, preset_from_dict
+from dalek_assets.synthetic.writer import SegmentWriter
+
+MANIFEST_FILE = "manifest.json"
+FAULTS = ("missing", "gap", "empty", "truncated", "corrupt")
+NO_FILE_FAULTS = ("missing", "gap")
+
+# Independent random streams, keyed with the seed: layout plan, camera sky, fixed pattern,
+# noise bank, per-segment pixels.
+_PLAN, _SKY, _FPN, _BANK, _PIXELS = 1, 2, 3, 4, 5
+_BANK_FRAMES = 8
+_BANK_MARGIN = 16
+_NOISE_OFFSET = 16  # uint8 offset of each signed noise component in the bank
+
+Window = tuple[datetime, datetime]
+
+
+@dataclass(frozen=True)
+class SegmentRecord:
+    """One planned segment. ``frames`` is how many frames it spans (and holds when ``fault`` is
+    None); ``fault`` is None or one of :data:`FAULTS` (``missing``/``gap``: no file on disk);
+    ``ffc`` lists the FFC pauses as ``(first_frame, n_frames)``; ``cut_fraction`` is the share of
+    bytes kept of a truncated file. ``path`` is relative to the archive root (posix)."""
+
+    camera: int
+    day: date
+    path: str
+    start_utc: datetime
+    end_utc: datetime
+    frames: int
+    fault: str | None = None
+    ffc: tuple[tuple[int, int], ...] = ()
+    cut_fraction: float | None = None
+
+    @property
+    def has_file(self) -> bool:
+        return self.fault not in NO_FILE_FAULTS
+
+    @property
+    def expected_status(self) -> str | None:
+        """The ``probe_segment`` status this file should get (None: no file)."""
+        if not self.has_file:
+            return None
+        return "ok" if self.fault is None else self.fault
+
+
+@dataclass(frozen=True)
+class Gap:
+    """A camera down (not recording) over ``[start_utc, end_utc)``."""
+
+    camera: int
+    start_utc: datetime
+    end_utc: datetime
+
+
+@dataclass(frozen=True)
+class CameraSky:
+    """A camera's noise-sky parameters (8-bit DN), fixed for the whole archive."""
+
+    camera: int
+    level: float
+    vignetting: float
+    noise_std: float
+
+
+@dataclass(frozen=True)
+class Manifest:
+    """What the simulator wrote; saved as ``manifest.json`` at the archive root."""
+
+    preset: str
+    seed: int
+    params: dict  # the full preset, overrides applied (JSON form; see ``preset_config``)
+    pattern: str
+    fps: float
+    cameras: tuple[int, ...]
+    days: tuple[date, ...]
+    sky: tuple[CameraSky, ...]
+    gaps: tuple[Gap, ...]
+    records: tuple[SegmentRecord, ...]
+
+    def preset_config(self) -> Preset:
+        """The exact :class:`Preset` this archive was simulated with."""
+        return preset_from_dict(self.params)
+
+    def summary(self) -> str:
+        """A few lines for a terminal: what was written, faults and gaps."""
+        faults = Counter(r.fault for r in self.records if r.fault)
+        written = self.files()
+        frames = sum(r.frames for r in written if r.fault in (None, "truncated"))
+        days = f"{self.days[0]} .. {self.days[-1]}" if self.days else "no days"
+        down_h = sum((g.end_utc - g.start_utc).total_seconds() for g in self.gaps) / 3600
+        lines = [
+            f"simulated archive '{self.preset}' (seed {self.seed}): cameras "
+            f"{', '.join(map(str, self.cameras))}, {len(self.days)} day(s) {days}",
+            f"  {len(self.records)} segments planned, {len(written)} files written, "
+            f"{frames} frames encoded",
+            "  faults: " + (", ".join(f"{k} {faults[k]}" for k in FAULTS if faults[k]) or "none"),
+            f"  gaps: {len(self.gaps)} ({down_h:.1f} camera-hours down)",
+        ]
+        return "\n".join(lines)
+
+    def files(self) -> list[SegmentRecord]:
+        """Records that have a file on disk (any fault but missing/gap)."""
+        return [r for r in self.records if r.has_file]
+
+    def to_dict(self) -> dict:
+        return _jsonable(dataclasses.asdict(self))
+
+    @classmethod
+    def from_dict(cls, data: dict) -> Manifest:
+        return cls(
+            preset=data["preset"],
+            seed=int(data["seed"]),
+            params=data["params"],
+            pattern=data["pattern"],
+            fps=float(data["fps"]),
+            cameras=tuple(data["cameras"]),
+            days=tuple(date.fromisoformat(d) for d in data["days"]),
+            sky=tuple(CameraSky(**s) for s in data["sky"]),
+            gaps=tuple(
+                Gap(g["camera"], _dt(g["start_utc"]), _dt(g["end_utc"])) for g in data["gaps"]
+            ),
+            records=tuple(
+                SegmentRecord(
+                    camera=r["camera"],
+                    day=date.fromisoformat(r["day"]),
+                    path=r["path"],
+                    start_utc=_dt(r["start_utc"]),
+                    end_utc=_dt(r["end_utc"]),
+                    frames=r["frames"],
+                    fault=r["fault"],
+                    ffc=tuple((int(a), int(b)) for a, b in r["ffc"]),
+                    cut_fraction=r["cut_fraction"],
+                )
+                for r in data["records"]
+            ),
+        )
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=1, sort_keys=True)
+
+
+def load_manifest(path: str | os.PathLike) -> Manifest:
+    """Read a ``manifest.json`` (or the archive folder holding one)."""
+    p = Path(path)
+    if p.is_dir():
+        p = p / MANIFEST_FILE
+    return Manifest.from_dict(json.loads(p.read_text()))
+
+
+def _dt(text: str) -> datetime:
+    return datetime.fromisoformat(text).astimezone(UTC)
+
+
+def _jsonable(obj):
+    if isinstance(obj, dict):
+        return {k: _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, datetime):
+        return obj.astimezone(UTC).isoformat()
+    if isinstance(obj, date):
+        return obj.isoformat()
+    return obj
+
+
+# ----------------------------------------------------------------------------------- planning
+
+
+def _local_day(day: date, tz) -> Window:
+    start = datetime.combine(day, time(0), tzinfo=tz).astimezone(UTC)
+    end = datetime.combine(day + timedelta(days=1), time(0), tzinfo=tz).astimezone(UTC)
+    return start, end
+
+
+def _intersect(a: Window, windows: Sequence[Window]) -> list[Window]:
+    out = []
+    for s, e in windows:
+        lo, hi = max(a[0], s), min(a[1], e)
+        if hi > lo:
+            out.append((lo, hi))
+    return out
+
+
+def _subtract(windows: Sequence[Window], holes: Sequence[Window]) -> list[Window]:
+    out = list(windows)
+    for hs, he in holes:
+        nxt = []
+        for s, e in out:
+            if he <= s or hs >= e:
+                nxt.append((s, e))
+                continue
+            if hs > s:
+                nxt.append((s, hs))
+            if he < e:
+                nxt.append((he, e))
+        out = nxt
+    return out
+
+
+def _draw_ffc(
+    rng: np.random.Generator, n_frames: int, fps: float, ffc: FFCParams
+) -> tuple[tuple[int, int], ...]:
+    """FFC pauses of one segment as ``(first_frame, n_frames)``, every interval_s +- 20%."""
+    events = []
+    t = rng.uniform(0.0, ffc.interval_s)
+    while t * fps < n_frames:
+        first = max(1, int(t * fps))  # frame 0 is live, so a pause has something to freeze
+        count = min(int(rng.integers(ffc.frames[0], ffc.frames[1] + 1)), n_frames - first)
+        if count > 0:
+            events.append((first, count))
+        t = max(t + ffc.interval_s * rng.uniform(0.8, 1.2), (first + count + 1) / fps)
+    return tuple(events)
+
+
+def _plan_camera_day(
+    preset: Preset, seed: int, site: SiteConfig, camera: int, day: date
+) -> tuple[list[Gap], list[SegmentRecord]]:
+    rng = np.random.default_rng([seed, _PLAN, camera, day.toordinal()])
+    tz = site.tz
+    fps = site.archive.fps
+    seg = preset.segment_seconds
+    day_start, day_end = _local_day(day, tz)
+    windows = expected_windows(site, camera, day)
+
+    gaps: list[Gap] = []
+    if rng.random() < preset.faults.gap_rate(camera):
+        span = (day_end - day_start).total_seconds()
+        start = day_start + timedelta(seconds=int(rng.uniform(0, span)))
+        hours = rng.uniform(*preset.faults.gap_hours)
+        end = min(day_end, start + timedelta(seconds=int(hours * 3600)))
+        gaps.append(Gap(camera, start, end))
+    live = _subtract(windows, [(g.start_utc, g.end_utc) for g in gaps])
+
+    f = preset.faults
+    thresholds = np.cumsum([f.missing, f.empty, f.truncated, f.corrupt])
+    records: list[SegmentRecord] = []
+
+    def record(start: datetime, end: datetime, fault: str | None) -> None:
+        n = int(math.floor((end - start).total_seconds() * fps + 1e-9))
+        if n < 1:
+            return
+        cut = None
+        if fault is None:
+            k = int(np.searchsorted(thresholds, rng.random(), side="right"))
+            fault = ("missing", "empty", "truncated", "corrupt", None)[k]
+            if fault == "truncated":
+                cut = float(rng.uniform(0.2, 0.9))
+        ffc = _draw_ffc(rng, n, fps, preset.ffc)
+        path = segment_path(".", site.archive.pattern, camera, start, tz)
+        records.append(
+            SegmentRecord(
+                camera=camera,
+                day=day,
+                path=path.as_posix().removeprefix("./"),
+                start_utc=start,
+                end_utc=start + timedelta(seconds=n / fps),
+                frames=n,
+                fault=fault,
+                ffc=ffc,
+                cut_fraction=cut,
+            )
+        )
+
+    hour = timedelta(hours=1)
+    t = day_start
+    while t < day_end:
+        if preset.hours is None or t.astimezone(tz).hour in preset.hours:
+            h0, h1 = int(t.timestamp()), int(min(t + hour, day_end).timestamp())
+            slots = [
+                datetime.fromtimestamp(k * seg, UTC) for k in range(-(-h0 // seg), -(-h1 // seg))
+            ]
+            slots = [s for s in slots if _intersect((s, s + timedelta(seconds=seg)), windows)]
+            if preset.segments_per_hour is not None and len(slots) > preset.segments_per_hour:
+                pick = rng.choice(len(slots), size=preset.segments_per_hour, replace=False)
+                slots = [slots[i] for i in sorted(pick)]
+            for s in slots:
+                slot = (s, s + timedelta(seconds=seg))
+                pieces = _intersect(slot, live)
+                if not pieces:
+                    scheduled = _intersect(slot, windows)
+                    record(scheduled[0][0], scheduled[0][1], "gap")
+                for a, b in pieces:
+                    record(a, b, None)
+        t += hour
+    return gaps, records
+
+
+def _site(site: SiteConfig | str | os.PathLike | None) -> SiteConfig:
+    return site if isinstance(site, SiteConfig) else load_site(site)
+
+
+def plan_archive(
+    preset: str | Preset, seed: int, site: SiteConfig | str | os.PathLike | None = None
+) -> Manifest:
+    """The archive a seed gives, without writing anything (pure; reads the schedule table).
+
+    ``site``: a :class:`SiteConfig`, a site file, or None for the default site.
+    """
+    preset = get_preset(preset)
+    site = _site(site)
+    for cam in preset.cameras:
+        site.camera(cam)  # raises KeyError naming the site's cameras
+    skies, gaps, records = [], [], []
+    for cam in preset.cameras:
+        rng = np.random.default_rng([seed, _SKY, cam])
+        s = preset.sky
+        skies.append(
+            CameraSky(
+                camera=cam,
+                level=round(float(rng.uniform(*s.level)), 3),
+                vignetting=round(float(rng.uniform(*s.vignetting)), 4),
+                noise_std=round(float(rng.uniform(*s.noise_std)), 3),
+            )
+        )
+        for day in preset.days:
+            g, r = _plan_camera_day(preset, seed, site, cam, day)
+            gaps += g
+            records += r
+    return Manifest(
+        preset=preset.name,
+        seed=int(seed),
+        params=_jsonable(dataclasses.asdict(preset)),
+        pattern=site.archive.pattern,
+        fps=site.archive.fps,
+        cameras=tuple(preset.cameras),
+        days=tuple(preset.days),
+        sky=tuple(skies),
+        gaps=tuple(gaps),
+        records=tuple(records),
+    )
+
+
+# -------------------------------------------------------------------------------------- pixels
+
+
+@dataclass(frozen=True, eq=False)
+class SkyModel:
+    """A camera's rendered noise sky: the static sky (uint8, lowered by the noise offset) and
+    its bank of temporal-noise frames (uint8, offset), both built once per camera."""
+
+    low: np.ndarray
+    bank: np.ndarray
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.low.shape
+
+
+def sky_base(sky: CameraSky, width: int, height: int, preset: Preset, seed: int) -> np.ndarray:
+    """A camera's static sky (float32 DN): level x radial vignetting + pixel and column FPN."""
+    rng = np.random.default_rng([seed, _FPN, sky.camera])
+    y = (np.arange(height, dtype=np.float32) - (height - 1) / 2) / (height / 2)
+    x = (np.arange(width, dtype=np.float32) - (width - 1) / 2) / (width / 2)
+    r2 = (y[:, None] ** 2 + x[None, :] ** 2) / 2.0  # 1 at the corners
+    base = sky.level * (1.0 - sky.vignetting * r2)
+    base += rng.normal(0.0, preset.sky.fpn_std, (height, width)).astype(np.float32)
+    base += rng.normal(0.0, preset.sky.column_fpn_std, (1, width)).astype(np.float32)
+    return base.astype(np.float32)
+
+
+def make_sky(sky: CameraSky, width: int, height: int, preset: Preset, seed: int) -> SkyModel:
+    """Build a camera's :class:`SkyModel`: static sky plus a bank of pre-drawn noise frames.
+
+    Each bank pixel is one of two temporal-noise components, N(0, noise_std / sqrt 2) + offset,
+    so that the sum of two views is N(0, noise_std) around the static sky. Drawing the bank once
+    per camera (~70 ms) instead of 327k normals per frame is what makes the writer run at the
+    encoder's speed.
+    """
+    base = sky_base(sky, width, height, preset, seed)
+    low = np.clip(np.rint(base - 2 * _NOISE_OFFSET), 0, 255).astype(np.uint8)
+    rng = np.random.default_rng([seed, _BANK, sky.camera])
+    m = _BANK_MARGIN
+    bank = rng.standard_normal((_BANK_FRAMES, height + m, width + m), dtype=np.float32)
+    bank *= sky.noise_std / math.sqrt(2.0)
+    bank += _NOISE_OFFSET
+    return SkyModel(low=low, bank=np.clip(np.rint(bank), 0, 255).astype(np.uint8))
+
+
+def noise_frames(
+    model: SkyModel,
+    n_frames: int,
+    rng: np.random.Generator,
+    ffc: Sequence[tuple[int, int]] = (),
+    ffc_params: FFCParams | None = None,
+) -> Iterator[np.ndarray]:
+    """Yield ``n_frames`` HxW uint8 noise-sky frames, one at a time (memory stays flat).
+
+    Frame = static sky + two views of the noise bank at random bank frames and random offsets
+    (drawn from ``rng`` up front: 6 small ints per frame), i.e. two saturating uint8 adds. During
+    an FFC pause the last live frame repeats with the bright square in the top-right corner.
+    Yielded arrays must not be modified (a pause yields the same array several times).
+    """
+    ffc_params = ffc_params or FFCParams()
+    h, w = model.shape
+    m = _BANK_MARGIN
+    low, bank = model.low, model.bank
+    pick = rng.integers(0, bank.shape[0], size=(n_frames, 2))
+    off = rng.integers(0, m + 1, size=(n_frames, 4))
+
+    paused = np.zeros(n_frames, dtype=bool)
+    for first, count in ffc:
+        paused[first : first + count] = True
+    size, margin = ffc_params.size, ffc_params.margin
+
+    last: np.ndarray | None = None
+    frozen: np.ndarray | None = None
+    for i in range(n_frames):
+        if paused[i]:
+            if frozen is None:
+                frozen = (last if last is not None else low).copy()
+                frozen[margin : margin + size, w - margin - size : w - margin] = ffc_params.level
+            yield frozen
+            continue
+        frozen = None
+        a, b = pick[i]
+        y0, x0, y1, x1 = off[i]
+        frame = cv2.add(low, bank[a, y0 : y0 + h, x0 : x0 + w])
+        cv2.add(frame, bank[b, y1 : y1 + h, x1 : x1 + w], dst=frame)
+        last = frame
+        yield frame
+
+
+# ------------------------------------------------------------------------------------- writing
+
+
+def _write_bytes_atomic(path: Path, data: bytes) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.partial")
+    tmp.write_bytes(data)
+    os.replace(tmp, path)
+
+
+def _segment_rng(seed: int, rec: SegmentRecord) -> np.random.Generator:
+    return np.random.default_rng([seed, _PIXELS, rec.camera, int(rec.start_utc.timestamp())])
+
+
+def _write_record(
+    out: Path, rec: SegmentRecord, model: SkyModel, preset: Preset, seed: int, fps: float
+) -> None:
+    path = out / rec.path
+    rng = _segment_rng(seed, rec)
+    if rec.fault == "empty":
+        _write_bytes_atomic(path, b"")
+        return
+    if rec.fault == "corrupt":
+        _write_bytes_atomic(path, rng.bytes(int(rng.integers(4096, 262144))))
+        return
+    h, w = model.shape
+    with SegmentWriter(path, fps=fps, width=w, height=h) as writer:
+        for frame in noise_frames(model, rec.frames, rng, rec.ffc, preset.ffc):
+            writer.write(frame)
+    if rec.fault == "truncated":
+        data = path.read_bytes()
+        _write_bytes_atomic(path, data[: max(1, int(len(data) * rec.cut_fraction))])
+
+
+def _prepare_out(out: Path, overwrite: bool) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    existing = [p for p in out.iterdir() if p.name == MANIFEST_FILE or p.name.startswith("cam")]
+    if not existing:
+        return
+    if not overwrite:
+        raise FileExistsError(
+            f"{out} already holds an archive ({existing[0].name}); use an empty folder or "
+            "overwrite=True for a previous simulation"
+        )
+    if not (out / MANIFEST_FILE).is_file():
+        raise FileExistsError(
+            f"{out} holds cam* files but no {MANIFEST_FILE}: not a simulated archive, refusing "
+            "to delete it"
+        )
+    for p in existing:
+        if p.is_dir():
+            shutil.rmtree(p)
+        else:
+            p.unlink()
+
+
+def simulate_archive(
+    out: str | os.PathLike,
+    preset: str | Preset,
+    seed: int,
+    site: SiteConfig | str | os.PathLike | None = None,
+    *,
+    cameras: Sequence[int] | None = None,
+    days: int | None = None,
+    overwrite: bool = False,
+    **overrides,
+) -> Manifest:
+    """Write a noise-sky archive for ``preset`` under ``out`` and return its :class:`Manifest`.
+
+    ``cameras`` and ``days`` (a number of days from the preset's first day) and any other
+    :class:`Preset` field given in ``overrides`` (e.g. ``segment_seconds=10``,
+    ``segments_per_hour=2``, ``hours=(0,)``) replace the preset's. ``manifest.json`` is written
+    last, at ``out``; ``overwrite=True`` replaces an earlier simulation in ``out`` (only one
+    that has a manifest).
+    """
+    p = get_preset(preset)
+    if cameras is not None:
+        overrides["cameras"] = tuple(int(c) for c in cameras)
+    if days is not None:
+        overrides["n_days"] = int(days)
+    if overrides:
+        p = dataclasses.replace(p, **overrides)
+    site = _site(site)
+    manifest = plan_archive(p, seed, site)
+    out = Path(out)
+    _prepare_out(out, overwrite)
+    skies = {s.camera: s for s in manifest.sky}
+    for cam in manifest.cameras:
+        cfg = site.camera(cam)
+        model = make_sky(skies[cam], cfg.width, cfg.height, p, seed)
+        for rec in manifest.records:
+            if rec.camera == cam and rec.has_file:
+                _write_record(out, rec, model, p, seed, manifest.fps)
+    _write_bytes_atomic(out / MANIFEST_FILE, manifest.to_json().encode())
+    return manifest

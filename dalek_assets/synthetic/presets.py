@@ -1,0 +1,220 @@
+"""Presets of the simulated noise-sky archive: which cameras, days and hours, and how faulty.
+
+The real archive (paper, section "The Dalek Infrared Camera Array") runs from November 2023 to
+May 2024 with eight cameras recording 5-minute segments on the sunshade schedule; uptime only
+stabilised in January 2024 and cameras 2 and 6 lost the most time to a failing USB cable until
+it was replaced. The presets sample that archive: ``demo`` is tiny and fast, the others are
+placeholders for larger runs.
+
+Cost: the simulator writes ~700-1000 frames/s on this 2-core machine, the speed of OpenCV's
+mp4v encoder (``benchmarks/simulate.py``): ~3-4 s and ~2.4 MB per full 5-minute segment (3000
+frames at 1.5 DN noise). Planned figures (seed 0, schedule and faults applied; the upper bound
+from :func:`upper_bound_frames` ignores the schedule):
+
+=========== ======= ==== ===== =========== ======== =========== ========= ==========
+preset      cameras days hours segs / hour segments frames      time      disk
+=========== ======= ==== ===== =========== ======== =========== ========= ==========
+demo        1, 2    2    3     2 x 30 s    20       6 000       ~10 s     ~5 MB
+week        1-8     7    24    3 x 300 s   2 835    8.5 M       ~2.5-3 h  ~7 GB
+month       1-8     31   24    2 x 300 s   8 370    25 M        ~7-10 h   ~20 GB
+five-months 1-8     213  24    1 x 300 s   28 755   86 M        ~24-34 h  ~70 GB
+=========== ======= ==== ===== =========== ======== =========== ========= ==========
+
+Only ``demo`` is meant to run routinely; the others are placeholders (their plans, without
+pixels, take a few seconds: :func:`~dalek_assets.synthetic.archive.plan_archive`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields
+from datetime import date, timedelta
+
+
+@dataclass(frozen=True)
+class FaultRates:
+    """How often each fault happens, per camera-day (gaps) or per segment (the rest).
+
+    A segment draws at most one of ``missing`` (never written), ``empty`` (0 bytes),
+    ``truncated`` (an mp4 cut at a random fraction of its bytes, so its index is lost) and
+    ``corrupt`` (garbage bytes); the four must sum to at most 1.
+    """
+
+    gap_per_day: float = 0.1
+    gap_hours: tuple[float, float] = (1.0, 6.0)
+    # Multiplier of ``gap_per_day`` per camera (paper: cameras 2 and 6 had USB cable failures).
+    flaky_cameras: tuple[tuple[int, float], ...] = ((2, 3.0), (6, 3.0))
+    missing: float = 0.02
+    empty: float = 0.01
+    truncated: float = 0.02
+    corrupt: float = 0.01
+
+    def __post_init__(self) -> None:
+        rates = (self.missing, self.empty, self.truncated, self.corrupt)
+        if min(rates) < 0 or sum(rates) > 1:
+            raise ValueError(f"segment fault rates must be >= 0 and sum to <= 1, got {rates}")
+        if not 0 <= self.gap_per_day <= 1:
+            raise ValueError(f"gap_per_day must be in [0, 1], got {self.gap_per_day}")
+        lo, hi = self.gap_hours
+        if not 0 < lo <= hi <= 24:
+            raise ValueError(f"gap_hours must satisfy 0 < lo <= hi <= 24, got {self.gap_hours}")
+
+    def gap_rate(self, camera: int) -> float:
+        return min(1.0, self.gap_per_day * dict(self.flaky_cameras).get(int(camera), 1.0))
+
+
+@dataclass(frozen=True)
+class SkyParams:
+    """Ranges the per-camera noise sky is drawn from (8-bit digital numbers).
+
+    Background level, fixed-pattern noise (per-pixel and per-column, Boson FPN) and radial
+    vignetting are constant per camera; temporal noise is drawn per frame.
+    """
+
+    level: tuple[float, float] = (70.0, 130.0)
+    vignetting: tuple[float, float] = (0.08, 0.25)  # fractional fall-off at the corners
+    fpn_std: float = 0.6
+    column_fpn_std: float = 0.4
+    noise_std: tuple[float, float] = (1.0, 2.0)
+
+
+@dataclass(frozen=True)
+class FFCParams:
+    """Flat-field correction pauses (paper: FFC "interrupts the recordings, overlaying a green
+    square in the top right of the frame"): every ``interval_s`` (+-20%) the image freezes for
+    ``frames`` frames with a bright uniform ``size`` px square ``margin`` px from the top and
+    right edges, at grey level ``level`` (the 8-bit grey rendering of the green overlay)."""
+
+    interval_s: float = 180.0
+    frames: tuple[int, int] = (5, 10)
+    size: int = 40
+    margin: int = 10
+    level: int = 240
+
+
+@dataclass(frozen=True)
+class Preset:
+    """What to simulate: cameras, days (local), sampled local hours and segment sampling.
+
+    ``hours=None`` samples every hour; ``segments_per_hour=None`` keeps every grid slot of a
+    sampled hour (a slot is ``segment_seconds`` long, on a UTC grid from the epoch).
+    """
+
+    name: str
+    cameras: tuple[int, ...]
+    first_day: date
+    n_days: int
+    hours: tuple[int, ...] | None
+    segments_per_hour: int | None
+    segment_seconds: int
+    faults: FaultRates = field(default_factory=FaultRates)
+    sky: SkyParams = field(default_factory=SkyParams)
+    ffc: FFCParams = field(default_factory=FFCParams)
+
+    def __post_init__(self) -> None:
+        if not self.cameras or self.n_days < 1 or self.segment_seconds < 1:
+            raise ValueError(f"preset {self.name!r}: needs cameras, n_days >= 1, segment >= 1 s")
+        if self.hours is not None and not all(0 <= h <= 23 for h in self.hours):
+            raise ValueError(f"preset {self.name!r}: hours must be in 0..23, got {self.hours}")
+        if self.segments_per_hour is not None and self.segments_per_hour < 1:
+            raise ValueError(f"preset {self.name!r}: segments_per_hour must be >= 1")
+
+    @property
+    def days(self) -> list[date]:
+        return [self.first_day + timedelta(days=i) for i in range(self.n_days)]
+
+
+def upper_bound_frames(preset: Preset, fps: float = 10.0) -> int:
+    """Frames the preset writes if every sampled hour were recorded (the schedule cuts this)."""
+    hours = 24 if preset.hours is None else len(preset.hours)
+    per_hour = (
+        3600 // preset.segment_seconds
+        if preset.segments_per_hour is None
+        else preset.segments_per_hour
+    )
+    return int(
+        len(preset.cameras) * preset.n_days * hours * per_hour * preset.segment_seconds * fps
+    )
+
+
+ALL_CAMERAS = (1, 2, 3, 4, 5, 6, 7, 8)
+
+PRESETS: dict[str, Preset] = {
+    # The paper's manual dataset sampled midnight, noon and 6 PM (January 2024); camera 1 is off
+    # 13:00-20:59 local, so its 18 h sample is (correctly) never recorded.
+    "demo": Preset(
+        name="demo",
+        cameras=(1, 2),
+        first_day=date(2024, 1, 15),
+        n_days=2,
+        hours=(0, 12, 18),
+        segments_per_hour=2,
+        segment_seconds=30,
+        faults=FaultRates(
+            gap_per_day=0.25,
+            gap_hours=(0.5, 2.0),
+            missing=0.08,
+            empty=0.06,
+            truncated=0.08,
+            corrupt=0.06,
+        ),
+        ffc=FFCParams(interval_s=20.0),
+    ),
+    "week": Preset(
+        name="week",
+        cameras=ALL_CAMERAS,
+        first_day=date(2024, 1, 15),
+        n_days=7,
+        hours=None,
+        segments_per_hour=3,
+        segment_seconds=300,
+    ),
+    "month": Preset(
+        name="month",
+        cameras=ALL_CAMERAS,
+        first_day=date(2024, 1, 1),
+        n_days=31,
+        hours=None,
+        segments_per_hour=2,
+        segment_seconds=300,
+    ),
+    # The commissioning period, 2023-11-01 to 2024-05-31 (213 local days).
+    "five-months": Preset(
+        name="five-months",
+        cameras=ALL_CAMERAS,
+        first_day=date(2023, 11, 1),
+        n_days=213,
+        hours=None,
+        segments_per_hour=1,
+        segment_seconds=300,
+    ),
+}
+
+
+def get_preset(preset: str | Preset) -> Preset:
+    """A preset by name (``demo``, ``week``, ``month``, ``five-months``), or ``preset`` itself."""
+    if isinstance(preset, Preset):
+        return preset
+    try:
+        return PRESETS[preset]
+    except KeyError:
+        raise ValueError(f"unknown preset {preset!r}; choose from {sorted(PRESETS)}") from None
+
+
+def _tuples(value):
+    return tuple(_tuples(v) for v in value) if isinstance(value, list | tuple) else value
+
+
+def preset_from_dict(data: dict) -> Preset:
+    """Rebuild a :class:`Preset` from its JSON form (as stored in ``manifest.json``)."""
+    nested = {"faults": FaultRates, "sky": SkyParams, "ffc": FFCParams}
+    kwargs = {}
+    for f in fields(Preset):
+        value = data[f.name]
+        if f.name in nested:
+            value = nested[f.name](**{k: _tuples(v) for k, v in value.items()})
+        elif f.name == "first_day":
+            value = date.fromisoformat(value)
+        else:
+            value = _tuples(value)
+        kwargs[f.name] = value
+    return Preset(**kwargs)

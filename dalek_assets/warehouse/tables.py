@@ -1,0 +1,69 @@
+"""Column schemas of the warehouse tables.
+
+Every partition file of a table is written with the same Arrow schema, so the DuckDB views over
+thousands of files always agree on types (an empty partition is still a typed, zero-row file).
+Lineage columns are appended to every table by the warehouse writer (see :data:`LINEAGE`).
+"""
+
+from __future__ import annotations
+
+import pyarrow as pa
+
+UTC_TS = pa.timestamp("us", tz="UTC")
+
+#: Partition keys and provenance carried by every row.
+LINEAGE = [
+    pa.field("dagster_run_id", pa.string()),
+    pa.field("code_version", pa.string()),
+    pa.field("materialized_at", UTC_TS),
+]
+
+CAMERA_DAY_KEYS = [pa.field("camera", pa.int16()), pa.field("day", pa.date32())]
+DAY_KEYS = [pa.field("day", pa.date32())]
+
+VIDEO_SEGMENTS = pa.schema(
+    [
+        pa.field("path", pa.string()),
+        pa.field("file_name", pa.string()),
+        pa.field("size_bytes", pa.int64()),
+        pa.field("checksum_sha256", pa.string()),
+        pa.field("start_utc", UTC_TS),
+        pa.field("end_utc", UTC_TS),
+        pa.field("frame_count", pa.int64()),
+        pa.field("fps", pa.float64()),
+        pa.field("width", pa.int32()),
+        pa.field("height", pa.int32()),
+        pa.field("codec", pa.string()),
+        pa.field("duration_s", pa.float64()),
+        pa.field("short", pa.bool_()),
+        pa.field("status", pa.string()),
+        pa.field("reason", pa.string()),
+        pa.field("source", pa.string()),
+    ]
+)
+
+RECORDING_EFFICIENCY = pa.schema(
+    [
+        pa.field("season", pa.string()),
+        pa.field("segments_total", pa.int32()),
+        pa.field("segments_ok", pa.int32()),
+        pa.field("segments_bad", pa.int32()),
+        pa.field("recorded_s", pa.float64()),
+        pa.field("recorded_in_schedule_s", pa.float64()),
+        pa.field("expected_s", pa.float64()),
+        pa.field("efficiency", pa.float64()),
+        pa.field("source", pa.string()),
+    ]
+)
+
+#: table name -> (partition key fields, data fields)
+TABLES: dict[str, tuple[list[pa.Field], pa.Schema]] = {
+    "video_segments": (CAMERA_DAY_KEYS, VIDEO_SEGMENTS),
+    "recording_efficiency": (CAMERA_DAY_KEYS, RECORDING_EFFICIENCY),
+}
+
+
+def full_schema(table: str) -> pa.Schema:
+    """Partition keys + data columns + lineage, the schema of every file of ``table``."""
+    keys, data = TABLES[table]
+    return pa.schema([*keys, *data, *LINEAGE])

@@ -1,0 +1,42 @@
+"""The code location loads, partitions are camera x local day, the daily schedule asks for
+yesterday's camera-days."""
+
+from datetime import datetime
+from zoneinfo import ZoneInfo
+
+import dagster as dg
+
+from dalek_assets.definitions import defs
+from dalek_assets.defs.partitions import camera_day_partitions, split_camera_day
+
+
+def test_definitions_load_with_the_ingest_graph():
+    repo = defs.get_repository_def()
+    keys = {k.to_user_string() for k in repo.asset_graph.get_all_asset_keys()}
+    assert {"video_segments", "recording_efficiency"} <= keys
+    graph = repo.asset_graph
+    upstream = graph.get(dg.AssetKey("recording_efficiency")).parent_keys
+    assert dg.AssetKey("video_segments") in upstream
+
+
+def test_partitions_are_camera_by_local_day():
+    dims = {d.name: d.partitions_def for d in camera_day_partitions.partitions_defs}
+    assert dims["camera"].get_partition_keys() == [str(c) for c in range(1, 9)]
+    day = dims["day"]
+    assert day.timezone == "America/New_York"
+    assert day.get_first_partition_key() == "2023-11-01"
+    assert split_camera_day("3|2024-01-05")[0] == 3
+
+
+def test_daily_schedule_requests_yesterday_for_every_camera():
+    repo = defs.get_repository_def()
+    schedule = repo.get_schedule_def("daily_camera_day_schedule")
+    assert schedule.execution_timezone == "America/New_York"
+    when = datetime(2024, 3, 11, 7, 0, tzinfo=ZoneInfo("America/New_York"))
+    with dg.instance_for_test() as instance:
+        ctx = dg.build_schedule_context(
+            instance=instance, scheduled_execution_time=when, repository_def=repo
+        )
+        requests = list(schedule.evaluate_tick(ctx).run_requests)
+    assert sorted(r.partition_key for r in requests) == [f"{c}|2024-03-10" for c in range(1, 9)]
+    assert len({r.run_key for r in requests}) == 8
