@@ -23,7 +23,6 @@ from dalek_assets.paths import project_root
 from dalek_assets.synthetic.archive import simulate_archive
 from dalek_assets.warehouse.store import Warehouse
 
-
 # Bad files are reported in the tables printed below; keep Dagster's console to errors.
 QUIET = {"loggers": {"console": {"config": {"log_level": "ERROR"}}}}
 

@@ -224,6 +224,10 @@ class Warehouse:
 
     def query(self, sql: str) -> tuple[list[str], list[tuple]]:
         """Run SQL read-only against the catalogue; returns (column names, rows)."""
+        if not self.root.is_dir():
+            raise FileNotFoundError(
+                f"no warehouse at {self.root}: run `dalek demo` or materialize assets first"
+            )
         if not self.db_path.exists() or set(self.tables_with_data()) - self.existing_views():
             self.refresh_views()
         con = self._connect(read_only=True)
