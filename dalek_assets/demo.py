@@ -89,7 +89,7 @@ def run_demo(seed: int, archive: Path, warehouse: Path) -> int:
     print(f"done in {time.monotonic() - t0:.1f} s\n")
     print("Next:")
     print('  dalek sql "select * from video_segments where status <> \'ok\'"')
-    print(f"  duckdb -readonly {wh.db_path}       # any DuckDB client works too")
+    print(f"  any DuckDB client, read-only: {wh.db_path}")
     print(f"  cd {project_root()} && dagster dev    # then open http://localhost:3000 and "
           "backfill from Assets > Materialize")
     return 0

@@ -1,0 +1,186 @@
+"""Tracking metrics of the paper's section "Benchmark for SORT on the Synthetic Video Dataset":
+CLEAR MOT (Bernardin & Stiefelhagen 2008), track quality (MT/PT/ML, FM) and the identity metrics
+of Ristani et al. (2016), computed from ground-truth and hypothesis boxes frame by frame.
+
+Inputs are DataFrames with columns ``frame, id, x, y, w, h`` (MOTChallenge: x, y the top-left
+corner). A ground-truth box and a hypothesis box may match when their IoU is at least ``iou``
+(0.5 in the paper).
+
+Conventions, where the literature leaves a choice:
+
+* Per-frame matching keeps each object's last correspondence while it is still valid, then
+  solves the rest with the Hungarian algorithm maximising total IoU (CLEAR MOT).
+* IDS: a matched ground-truth object whose hypothesis id differs from the one it was last
+  matched to (in any earlier frame).
+* FM: number of times a ground-truth trajectory goes from tracked to untracked and is tracked
+  again later (an interruption); losing it for good at the end is not a fragmentation.
+* MT / PT / ML: tracked for >= 80 %, 20-80 %, < 20 % of the frames it exists in.
+* MOTP: we report ``motp`` = mean (1 - IoU) of the matches, the distance convention of the
+  paper's table ``tab:synthetic_data_metrics_transposed`` (0.14 there; lower is better), and
+  ``motp_overlap`` = mean IoU, the overlap form of the paper's formula (higher is better).
+* IDP / IDR / IDF1: one-to-one matching of whole trajectories maximising the number of frames
+  in which they match (IDTP); IDP = IDTP / hypothesis boxes, IDR = IDTP / true boxes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import pandas as pd
+from scipy.optimize import linear_sum_assignment
+
+from dalek_assets.reconstruction.sort import iou_matrix
+
+
+def xywh_to_xyxy(df: pd.DataFrame) -> np.ndarray:
+    x, y, w, h = (df[c].to_numpy(dtype=np.float64) for c in ("x", "y", "w", "h"))
+    return np.stack([x, y, x + w, y + h], axis=1)
+
+
+def _by_frame(df: pd.DataFrame) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+    out = {}
+    for frame, g in df.groupby("frame", sort=True):
+        out[int(frame)] = (g["id"].to_numpy(), xywh_to_xyxy(g))
+    return out
+
+
+@dataclass(frozen=True)
+class FrameMatches:
+    """Per-frame CLEAR MOT correspondences: (frame, gt id, hyp id, IoU) plus counts."""
+
+    pairs: pd.DataFrame
+    n_gt: int
+    n_hyp: int
+
+
+def match_frames(gt: pd.DataFrame, hyp: pd.DataFrame, iou: float = 0.5) -> FrameMatches:
+    """CLEAR MOT per-frame matching with correspondence carry-over."""
+    gt_f, hyp_f = _by_frame(gt), _by_frame(hyp)
+    last: dict = {}  # gt id -> hyp id it was last matched to (in any earlier frame)
+    rows = []
+    for frame in sorted(set(gt_f) | set(hyp_f)):
+        g_ids, g_box = gt_f.get(frame, (np.empty(0), np.empty((0, 4))))
+        h_ids, h_box = hyp_f.get(frame, (np.empty(0), np.empty((0, 4))))
+        if len(g_ids) == 0 or len(h_ids) == 0:
+            continue
+        m = iou_matrix(g_box, h_box)
+        valid = m >= iou
+        used_g = np.zeros(len(g_ids), bool)
+        used_h = np.zeros(len(h_ids), bool)
+        current = {}
+        h_index = {h: j for j, h in enumerate(h_ids)}
+        for i, g in enumerate(g_ids):  # keep earlier correspondences that are still valid
+            j = h_index.get(last.get(g))
+            if j is not None and valid[i, j] and not used_h[j]:
+                used_g[i] = used_h[j] = True
+                current[g] = (h_ids[j], m[i, j])
+        free_g, free_h = np.flatnonzero(~used_g), np.flatnonzero(~used_h)
+        if len(free_g) and len(free_h):
+            sub = np.where(valid[np.ix_(free_g, free_h)], m[np.ix_(free_g, free_h)], 0.0)
+            r, c = linear_sum_assignment(-sub)
+            for i, j in zip(free_g[r], free_h[c], strict=True):
+                if valid[i, j]:
+                    current[g_ids[i]] = (h_ids[j], m[i, j])
+        for g, (h, v) in current.items():
+            rows.append((frame, g, h, v))
+        last.update({g: h for g, (h, _) in current.items()})
+    pairs = pd.DataFrame(rows, columns=["frame", "gt_id", "hyp_id", "iou"])
+    return FrameMatches(pairs=pairs, n_gt=len(gt), n_hyp=len(hyp))
+
+
+@dataclass(frozen=True)
+class TrackingMetrics:
+    """The paper's tracking metrics (table ``tab:synthetic_data_metrics_transposed``)."""
+
+    gt: int
+    hyp: int
+    tp: int
+    fp: int
+    fn: int
+    recall: float
+    precision: float
+    ids: int
+    mota: float
+    motp: float
+    motp_overlap: float
+    fm: int
+    gt_trajectories: int
+    mt: int
+    pt: int
+    ml: int
+    idtp: int
+    idfp: int
+    idfn: int
+    idp: float
+    idr: float
+    idf1: float
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def _ratio(a: float, b: float) -> float:
+    return float(a) / float(b) if b else float("nan")
+
+
+def _identity_counts(gt: pd.DataFrame, hyp: pd.DataFrame, iou: float) -> tuple[int, int, int]:
+    """IDTP, IDFP, IDFN from the best one-to-one trajectory assignment (Ristani et al.)."""
+    if len(gt) == 0 or len(hyp) == 0:
+        return 0, len(hyp), len(gt)
+    g_ids, g_inv = np.unique(gt["id"].to_numpy(), return_inverse=True)
+    h_ids, h_inv = np.unique(hyp["id"].to_numpy(), return_inverse=True)
+    shared = np.zeros((len(g_ids), len(h_ids)))
+    gt = gt.assign(_g=g_inv)
+    hyp = hyp.assign(_h=h_inv)
+    hyp_f = {f: g for f, g in hyp.groupby("frame")}
+    for frame, g in gt.groupby("frame"):
+        h = hyp_f.get(frame)
+        if h is None:
+            continue
+        ok = iou_matrix(xywh_to_xyxy(g), xywh_to_xyxy(h)) >= iou
+        gi, hi = np.nonzero(ok)
+        np.add.at(shared, (g["_g"].to_numpy()[gi], h["_h"].to_numpy()[hi]), 1)
+    r, c = linear_sum_assignment(-shared)
+    idtp = int(shared[r, c].sum())
+    return idtp, len(hyp) - idtp, len(gt) - idtp
+
+
+def tracking_metrics(gt: pd.DataFrame, hyp: pd.DataFrame, iou: float = 0.5) -> TrackingMetrics:
+    """All CLEAR MOT, track-quality and identity metrics of one sequence."""
+    fm_ = match_frames(gt, hyp, iou)
+    pairs = fm_.pairs
+    tp = len(pairs)
+    fn, fp = fm_.n_gt - tp, fm_.n_hyp - tp
+
+    ids = 0
+    last_hyp: dict = {}
+    for g, h in zip(pairs["gt_id"], pairs["hyp_id"], strict=True):
+        if g in last_hyp and last_hyp[g] != h:
+            ids += 1
+        last_hyp[g] = h
+
+    matched = set(zip(pairs["frame"], pairs["gt_id"], strict=True))
+    mt = pt = ml = frag = 0
+    for g, frames in gt.groupby("id")["frame"]:
+        tracked = np.array([(f, g) in matched for f in np.sort(frames.to_numpy())])
+        ratio = tracked.mean()
+        mt += ratio >= 0.8
+        ml += ratio < 0.2
+        pt += 0.2 <= ratio < 0.8
+        if tracked.any():
+            seq = tracked[tracked.argmax(): len(tracked) - tracked[::-1].argmax()]
+            frag += int(np.sum(seq[:-1] & ~seq[1:]))  # tracked -> untracked, resumed later
+
+    idtp, idfp, idfn = _identity_counts(gt, hyp, iou)
+    n_gt = fm_.n_gt
+    return TrackingMetrics(
+        gt=n_gt, hyp=fm_.n_hyp, tp=tp, fp=fp, fn=fn,
+        recall=_ratio(tp, n_gt), precision=_ratio(tp, tp + fp), ids=ids,
+        mota=1.0 - _ratio(fn + fp + ids, n_gt),
+        motp=float((1.0 - pairs["iou"]).mean()) if tp else float("nan"),
+        motp_overlap=float(pairs["iou"].mean()) if tp else float("nan"),
+        fm=frag, gt_trajectories=int(gt["id"].nunique()), mt=int(mt), pt=int(pt), ml=int(ml),
+        idtp=idtp, idfp=idfp, idfn=idfn, idp=_ratio(idtp, idtp + idfp),
+        idr=_ratio(idtp, idtp + idfn), idf1=_ratio(2 * idtp, 2 * idtp + idfp + idfn),
+    )
