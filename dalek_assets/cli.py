@@ -3,6 +3,9 @@
     dalek site [--json]                         the resolved site and camera models
     dalek simulate --preset demo --out DIR --seed N
     dalek sql "select ..." [--format table|csv|json]
+    dalek track det.txt --out tracks.txt        SORT (max-age 100, min-hits 3, IoU 0.3, scale 4)
+    dalek eval tracking GT HYP [--iou 0.5] [--json]
+    dalek dataset synthetic-videos|chessboards --out DIR --seed N
     dalek demo                                  simulate + materialize everything, then report
 """
 
@@ -97,6 +100,51 @@ def cmd_demo(args) -> int:
     return run_demo(seed=args.seed, archive=Path(args.archive), warehouse=Path(args.warehouse))
 
 
+def _sort_params(args):
+    from dalek_assets.reconstruction.sort import SortParams
+
+    return SortParams(max_age=args.max_age, min_hits=args.min_hits,
+                      iou_threshold=args.iou_threshold, scale_factor=args.scale_factor)
+
+
+def cmd_track(args) -> int:
+    from dalek_assets.reconstruction.tracking import track_mot_detections
+    from dalek_assets.synthetic.mot import read_mot, write_mot
+
+    dets = read_mot(args.detections, kind="det")
+    hyp = track_mot_detections(dets, _sort_params(args))
+    write_mot(args.out, hyp, kind="det")
+    print(f"{len(dets)} detections in {dets['frame'].nunique() if len(dets) else 0} frames -> "
+          f"{len(hyp)} track points in {hyp['id'].nunique()} tracks: {args.out}")
+    return 0
+
+
+def cmd_eval_tracking(args) -> int:
+    from dalek_assets.reconstruction.metrics import tracking_metrics
+    from dalek_assets.synthetic.mot import read_mot
+
+    m = tracking_metrics(read_mot(args.gt, kind="gt"), read_mot(args.hyp, kind="det"),
+                         iou=args.iou).to_dict()
+    if args.json:
+        print(json.dumps(m, indent=2))
+    else:
+        print(format_table(["metric", "value"], [(k, round(v, 4) if isinstance(v, float) else v)
+                                                 for k, v in m.items()]))
+    return 0
+
+
+def cmd_dataset(args) -> int:
+    if args.kind == "synthetic-videos":
+        from dalek_assets.synthetic.video_dataset import video_dataset_main
+
+        print(video_dataset_main(Path(args.out), n_clips=args.clips, seed=args.seed))
+    else:
+        from dalek_assets.synthetic.chessboard import chessboard_main
+
+        print(chessboard_main(Path(args.out), n_views=args.views, seed=args.seed))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="dalek", description=__doc__.split("\n")[0])
     parser.add_argument("--site", default=None, help="site TOML file (default: $DALEK_SITE or "
@@ -118,6 +166,32 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--warehouse", default=str(default_warehouse()))
     p.add_argument("--format", choices=["table", "csv", "json"], default="table")
     p.set_defaults(func=cmd_sql)
+
+    p = sub.add_parser("track", help="SORT over MOTChallenge detections (paper parameters)")
+    p.add_argument("detections", help="MOTChallenge detections: frame,-1,x,y,w,h,score,...")
+    p.add_argument("--out", required=True, help="MOTChallenge tracks file to write")
+    p.add_argument("--max-age", type=int, default=100)
+    p.add_argument("--min-hits", type=int, default=3)
+    p.add_argument("--iou-threshold", type=float, default=0.3)
+    p.add_argument("--scale-factor", type=float, default=4.0)
+    p.set_defaults(func=cmd_track)
+
+    p = sub.add_parser("eval", help="score detections or tracks against ground truth")
+    ev = p.add_subparsers(dest="what", required=True)
+    t = ev.add_parser("tracking", help="CLEAR MOT and identity metrics")
+    t.add_argument("gt", help="MOTChallenge ground truth (gt.txt)")
+    t.add_argument("hyp", help="MOTChallenge tracker output")
+    t.add_argument("--iou", type=float, default=0.5, help="IoU for a match (paper: 0.5)")
+    t.add_argument("--json", action="store_true")
+    t.set_defaults(func=cmd_eval_tracking)
+
+    p = sub.add_parser("dataset", help="write a benchmark dataset of the simulator")
+    p.add_argument("kind", choices=["synthetic-videos", "chessboards"])
+    p.add_argument("--out", required=True)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--clips", type=int, default=180, help="clips per trajectory type")
+    p.add_argument("--views", type=int, default=20, help="chessboard views per camera")
+    p.set_defaults(func=cmd_dataset)
 
     p = sub.add_parser("demo", help="simulate a small archive and materialize every asset")
     p.add_argument("--seed", type=int, default=0)

@@ -67,3 +67,26 @@ def test_sql_formats_and_errors(tmp_path):
     missing = run("sql", "select 1", "--warehouse", str(tmp_path / "none"))
     assert missing.returncode == 1 and "no warehouse" in missing.stderr
     assert not (tmp_path / "none").exists()
+
+
+def test_track_and_eval_tracking_round_trip(tmp_path):
+    # Two objects crossing the image; detections = ground truth with a missed frame.
+    gt_rows, det_rows = [], []
+    for f in range(1, 41):
+        for oid, (x0, vx) in {1: (20.0, 4.0), 2: (400.0, -3.0)}.items():
+            x = x0 + vx * f
+            gt_rows.append(f"{f},{oid},{x:.3f},100.000,8.000,6.000,1,1,1.0")
+            if not (oid == 1 and f == 20):
+                det_rows.append(f"{f},-1,{x:.3f},100.000,8.000,6.000,0.900,-1,-1,-1")
+    (tmp_path / "gt.txt").write_text("\n".join(gt_rows) + "\n")
+    (tmp_path / "det.txt").write_text("\n".join(det_rows) + "\n")
+    out = run("track", str(tmp_path / "det.txt"), "--out", str(tmp_path / "trk.txt"))
+    assert out.returncode == 0, out.stderr
+    assert "2 tracks" in out.stdout
+    ev = run("eval", "tracking", str(tmp_path / "gt.txt"), str(tmp_path / "trk.txt"), "--json")
+    assert ev.returncode == 0, ev.stderr
+    m = json.loads(ev.stdout)
+    assert m["gt"] == 80 and m["fp"] == 0 and m["ids"] == 0 and m["gt_trajectories"] == 2
+    # The miss at frame 20 resets object 1's hit streak: frames 20-22 are not output.
+    assert m["fn"] == 3 and m["fm"] == 1
+    assert m["mota"] == 1 - 3 / 80

@@ -146,8 +146,26 @@ def _identity_counts(gt: pd.DataFrame, hyp: pd.DataFrame, iou: float) -> tuple[i
     return idtp, len(hyp) - idtp, len(gt) - idtp
 
 
+def drop_ignored(gt: pd.DataFrame, hyp: pd.DataFrame, iou: float = 0.5):
+    """MOTChallenge preprocessing: ground-truth boxes flagged ``conf == 0`` (e.g. hidden by the
+    treeline) are not scored, and neither are hypotheses that match one of them."""
+    if "conf" not in gt.columns or (gt["conf"] != 0).all():
+        return gt, hyp
+    ignored, kept = gt[gt["conf"] == 0], gt[gt["conf"] != 0]
+    drop = np.zeros(len(hyp), dtype=bool)
+    positions = {f: np.flatnonzero(hyp["frame"].to_numpy() == f) for f in ignored["frame"].unique()}
+    for frame, g in ignored.groupby("frame"):
+        rows = positions[frame]
+        if len(rows):
+            hit = (iou_matrix(xywh_to_xyxy(hyp.iloc[rows]), xywh_to_xyxy(g)) >= iou).any(axis=1)
+            drop[rows[hit]] = True
+    return kept, hyp[~drop]
+
+
 def tracking_metrics(gt: pd.DataFrame, hyp: pd.DataFrame, iou: float = 0.5) -> TrackingMetrics:
-    """All CLEAR MOT, track-quality and identity metrics of one sequence."""
+    """All CLEAR MOT, track-quality and identity metrics of one sequence (ground-truth boxes
+    flagged ``conf == 0`` are ignored, see :func:`drop_ignored`)."""
+    gt, hyp = drop_ignored(gt, hyp, iou)
     fm_ = match_frames(gt, hyp, iou)
     pairs = fm_.pairs
     tp = len(pairs)

@@ -138,6 +138,11 @@ class Sort:
         self.hit_streak = np.empty(0, dtype=np.int64)
         self.age = np.empty(0, dtype=np.int64)
 
+    @property
+    def tracks_created(self) -> int:
+        """How many tracks this tracker has started (its ids run 1..tracks_created)."""
+        return self._next_id
+
     def _keep(self, keep: np.ndarray) -> None:
         for name in ("x", "P", "ids", "time_since_update", "hits", "hit_streak", "age"):
             setattr(self, name, getattr(self, name)[keep])
@@ -174,6 +179,8 @@ class Sort:
     def update(self, dets: np.ndarray | None = None) -> np.ndarray:
         p = self.params
         self.frame_count += 1
+        if len(self.ids) == 0 and (dets is None or len(dets) == 0):
+            return np.empty((0, 6))  # nothing to predict, nothing to start: an idle frame
         dets = np.empty((0, 4)) if dets is None else np.asarray(dets, dtype=np.float64)
         dets = scale_boxes(dets.reshape(-1, dets.shape[-1] if dets.size else 4)[:, :4],
                            p.scale_factor)
