@@ -202,3 +202,122 @@ def tracking_metrics(gt: pd.DataFrame, hyp: pd.DataFrame, iou: float = 0.5) -> T
         idtp=idtp, idfp=idfp, idfn=idfn, idp=_ratio(idtp, idtp + idfp),
         idr=_ratio(idtp, idtp + idfn), idf1=_ratio(2 * idtp, 2 * idtp + idfp + idfn),
     )
+
+
+def combine(metrics: list[TrackingMetrics]) -> TrackingMetrics:
+    """Metrics of several sequences together: counts add up, ratios are recomputed from them
+    (MOTP weighted by matches), as an evaluation over the whole dataset would."""
+    tot = {k: sum(getattr(m, k) for m in metrics) for k in (
+        "gt", "hyp", "tp", "fp", "fn", "ids", "fm", "gt_trajectories", "mt", "pt", "ml",
+        "idtp", "idfp", "idfn")}
+    tp = tot["tp"]
+    motp = sum(m.motp * m.tp for m in metrics if m.tp) / tp if tp else float("nan")
+    return TrackingMetrics(
+        **tot, recall=_ratio(tp, tot["gt"]), precision=_ratio(tp, tp + tot["fp"]),
+        mota=1.0 - _ratio(tot["fn"] + tot["fp"] + tot["ids"], tot["gt"]), motp=motp,
+        motp_overlap=1.0 - motp, idp=_ratio(tot["idtp"], tot["idtp"] + tot["idfp"]),
+        idr=_ratio(tot["idtp"], tot["idtp"] + tot["idfn"]),
+        idf1=_ratio(2 * tot["idtp"], 2 * tot["idtp"] + tot["idfp"] + tot["idfn"]),
+    )
+
+
+@dataclass(frozen=True)
+class PipelineCounts:
+    """Detection + reconstruction counts of table ``tab:yolo_sort_synthetic`` for one video
+    (section "Evaluation Using a Synthetic Dataset"); add them up with ``+``."""
+
+    true_boxes: int = 0
+    detections: int = 0
+    matched_true_boxes: int = 0
+    matched_detections: int = 0
+    matched_detections_untracked: int = 0
+    true_trajectories: int = 0
+    true_with_match: int = 0
+    true_with_match_untracked: int = 0
+    true_reconstructed: int = 0
+    reconstructed: int = 0
+    reconstructed_matched: int = 0
+    videos: int = 0
+
+    def __add__(self, other: PipelineCounts) -> PipelineCounts:
+        return PipelineCounts(**{k: getattr(self, k) + getattr(other, k)
+                                 for k in self.__dataclass_fields__})
+
+    def rates(self) -> dict[str, float]:
+        return {
+            "detection_precision": _ratio(self.matched_detections, self.detections),
+            "detection_recall": _ratio(self.matched_true_boxes, self.true_boxes),
+            "matched_detections_without_trajectory": _ratio(
+                self.matched_detections_untracked, self.matched_detections),
+            "true_trajectories_with_a_matched_box": _ratio(
+                self.true_with_match, self.true_trajectories),
+            "true_trajectories_with_a_matched_box_but_no_trajectory": _ratio(
+                self.true_with_match_untracked, self.true_trajectories),
+            "efficiency": _ratio(self.true_reconstructed, self.true_trajectories),
+            "purity": _ratio(self.reconstructed_matched, self.reconstructed),
+            "fragmentation": _ratio(self.reconstructed, self.true_trajectories),
+        }
+
+
+def pipeline_counts(gt: pd.DataFrame, dets: pd.DataFrame, tracks: pd.DataFrame,
+                    iou: float = 0.1, min_side: float = 3.0,
+                    min_matched_boxes: int = 3) -> PipelineCounts:
+    """Counts of the paper's YOLOv5 + SORT evaluation for one video.
+
+    Only boxes larger than ``min_side`` x ``min_side`` px count, for truth and detections alike.
+    A true box and a detection match when IoU > ``iou`` (one-to-one per frame). A detection is
+    "in a trajectory" when a track point came from it (``tracks.det_row``, the row position in
+    ``dets``). A true and a reconstructed trajectory match when at least ``min_matched_boxes``
+    of the trajectory's boxes match the true trajectory's boxes at IoU > ``iou``; a true
+    trajectory may match several fragments (efficiency), a fragment counts once (purity).
+    """
+    big = lambda df: (df["w"] > min_side) & (df["h"] > min_side)  # noqa: E731
+    gt = gt[big(gt)]
+    if "conf" in gt.columns:
+        gt = gt[gt["conf"] != 0]
+    det_ok = big(dets).to_numpy()
+    dets = dets.assign(_row=np.arange(len(dets)))[det_ok]
+    tracked_rows = set(tracks["det_row"].astype(int)) if len(tracks) else set()
+
+    matched_det, matched_gt = set(), set()
+    gt_of_det = {}
+    dets_by_f = {f: g for f, g in dets.groupby("frame")}
+    for frame, g in gt.groupby("frame"):
+        d = dets_by_f.get(frame)
+        if d is None:
+            continue
+        m = iou_matrix(xywh_to_xyxy(g), xywh_to_xyxy(d))
+        r, c = linear_sum_assignment(-m)
+        for i, j in zip(r, c, strict=True):
+            if m[i, j] > iou:
+                row = int(d["_row"].iloc[j])
+                matched_det.add(row)
+                matched_gt.add(g.index[i])
+                gt_of_det[row] = int(g["id"].iloc[i])
+
+    true_ids = set(gt["id"])
+    with_match = set(gt_of_det.values())
+    with_tracked_match = {t for row, t in gt_of_det.items() if row in tracked_rows}
+
+    # Trajectory matching: track boxes against true boxes of the same frame.
+    pair_counts: dict[tuple, int] = {}
+    gt_by_f = {f: g for f, g in gt.groupby("frame")}
+    for frame, h in tracks.groupby("frame") if len(tracks) else []:
+        g = gt_by_f.get(frame)
+        if g is None:
+            continue
+        m = iou_matrix(xywh_to_xyxy(h), xywh_to_xyxy(g)) > iou
+        for i, j in zip(*np.nonzero(m), strict=True):
+            key = (int(h["id"].iloc[i]), int(g["id"].iloc[j]))
+            pair_counts[key] = pair_counts.get(key, 0) + 1
+    good = {k for k, n in pair_counts.items() if n >= min_matched_boxes}
+    n_tracks = int(tracks["id"].nunique()) if len(tracks) else 0
+    return PipelineCounts(
+        true_boxes=len(gt), detections=int(det_ok.sum()), matched_true_boxes=len(matched_gt),
+        matched_detections=len(matched_det),
+        matched_detections_untracked=len(matched_det - tracked_rows),
+        true_trajectories=len(true_ids), true_with_match=len(with_match),
+        true_with_match_untracked=len(with_match - with_tracked_match),
+        true_reconstructed=len({t for _, t in good}), reconstructed=n_tracks,
+        reconstructed_matched=len({h for h, _ in good}), videos=1,
+    )

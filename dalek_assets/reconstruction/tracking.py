@@ -104,8 +104,9 @@ def track_camera_day(
 def track_mot_detections(dets: pd.DataFrame, params: SortParams | None = None) -> pd.DataFrame:
     """SORT over a MOTChallenge detection table (``frame, x, y, w, h, conf``; frames 1-based).
 
-    Returns hypotheses ``frame, id, x, y, w, h, conf`` where ``conf`` is the score of the
-    detection that updated the track in that frame. Frames without detections are still steps.
+    Returns hypotheses ``frame, id, x, y, w, h, conf, det_row`` where ``conf`` is the score of
+    the detection that updated the track in that frame and ``det_row`` its row position in
+    ``dets`` (lineage). Frames without detections are still tracker steps.
     """
     out = []
     if len(dets):
@@ -121,5 +122,6 @@ def track_mot_detections(dets: pd.DataFrame, params: SortParams | None = None) -
             lo, hi = starts[f - 1], starts[f]
             res = tracker.update(xyxy[lo:hi])
             for x1, y1, x2, y2, tid, d in res:
-                out.append((f, int(tid), x1, y1, x2 - x1, y2 - y1, conf[lo + int(d)]))
-    return pd.DataFrame(out, columns=["frame", "id", "x", "y", "w", "h", "conf"])
+                row = lo + int(d)
+                out.append((f, int(tid), x1, y1, x2 - x1, y2 - y1, conf[row], order[row]))
+    return pd.DataFrame(out, columns=["frame", "id", "x", "y", "w", "h", "conf", "det_row"])
