@@ -145,6 +145,17 @@ def cmd_dataset(args) -> int:
     return 0
 
 
+def cmd_train_detector(args) -> int:
+    try:
+        from dalek_assets.training.train import train_detector_main
+    except ImportError as exc:
+        raise RuntimeError(
+            f"training needs the train extra: pip install -e '.[train]' ({exc})"
+        ) from exc
+    print(train_detector_main(Path(args.out), args.frames, args.epochs, args.seed))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="dalek", description=__doc__.split("\n")[0])
     parser.add_argument("--site", default=None, help="site TOML file (default: $DALEK_SITE or "
@@ -192,6 +203,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--clips", type=int, default=180, help="clips per trajectory type")
     p.add_argument("--views", type=int, default=20, help="chessboard views per camera")
     p.set_defaults(func=cmd_dataset)
+
+    p = sub.add_parser("train-detector", help="train the default detector on simulated frames")
+    p.add_argument("--out", default="dalek_assets/resources/models/detector.onnx")
+    p.add_argument("--frames", type=int, default=3000)
+    p.add_argument("--epochs", type=int, default=12)
+    p.add_argument("--seed", type=int, default=20240101)
+    p.set_defaults(func=cmd_train_detector)
 
     p = sub.add_parser("demo", help="simulate a small archive and materialize every asset")
     p.add_argument("--seed", type=int, default=0)
