@@ -3,6 +3,8 @@
     dalek site [--json]                         the resolved site and camera models
     dalek simulate --preset demo --out DIR --seed N
     dalek sql "select ..." [--format table|csv|json]
+    dalek detect VIDEO [--model M] --out det.txt
+    dalek eval detection GT PRED [--iou 0.01] [--min-area A] [--json]
     dalek track det.txt --out tracks.txt        SORT (max-age 100, min-hits 3, IoU 0.3, scale 4)
     dalek eval tracking GT HYP [--iou 0.5] [--json]
     dalek dataset synthetic-videos|chessboards --out DIR --seed N
@@ -145,6 +147,22 @@ def cmd_dataset(args) -> int:
     return 0
 
 
+def cmd_detect(args) -> int:
+    from dalek_assets.reconstruction.detect_segment import detect_main
+
+    print(detect_main(Path(args.video), Path(args.model) if args.model else None,
+                      Path(args.out)))
+    return 0
+
+
+def cmd_eval_detection(args) -> int:
+    from dalek_assets.reconstruction.detection_metrics import eval_detection_main
+
+    print(eval_detection_main(Path(args.gt), Path(args.pred), args.iou, args.min_area,
+                              args.json))
+    return 0
+
+
 def cmd_train_detector(args) -> int:
     try:
         from dalek_assets.training.train import train_detector_main
@@ -187,8 +205,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scale-factor", type=float, default=4.0)
     p.set_defaults(func=cmd_track)
 
+    p = sub.add_parser("detect", help="run the detector over a video segment")
+    p.add_argument("video")
+    p.add_argument("--model", default=None, help="YOLOv5-layout ONNX model (default: packaged)")
+    p.add_argument("--out", required=True, help="MOTChallenge detections file to write")
+    p.set_defaults(func=cmd_detect)
+
     p = sub.add_parser("eval", help="score detections or tracks against ground truth")
     ev = p.add_subparsers(dest="what", required=True)
+    d = ev.add_parser("detection", help="TP/FP/FN, precision, recall, accuracy, F1 (paper)")
+    d.add_argument("gt")
+    d.add_argument("pred")
+    d.add_argument("--iou", type=float, default=0.01, help="IoU for a match (paper: 0.01)")
+    d.add_argument("--min-area", type=float, default=0.0, help="minimum box area, px^2")
+    d.add_argument("--json", action="store_true")
+    d.set_defaults(func=cmd_eval_detection)
     t = ev.add_parser("tracking", help="CLEAR MOT and identity metrics")
     t.add_argument("gt", help="MOTChallenge ground truth (gt.txt)")
     t.add_argument("hyp", help="MOTChallenge tracker output")

@@ -1,0 +1,284 @@
+"""Detections of one archive segment: stream, batch, detect, drop the FFC square, flag treeline.
+
+Paper, "Reconstruction of Aerial Objects Using YOLOv5 and SORT" (YOLOv5 marks detections on each
+frame individually) and "Basic Checks on Recorded Dataset" (the flat-field-calibration square in
+the top-right corner is detected by YOLO; detections overlapping the camera's treeline mask are
+not used). :func:`detect_segment` streams a segment with
+:func:`~dalek_assets.ingest.probe.iter_frames` into one reused ``(batch, H, W)`` buffer, so memory
+does not grow with the segment's length, and per batch:
+
+* runs the :class:`~dalek_assets.reconstruction.detector.OnnxDetector`;
+* recognises FFC frames from the image (:mod:`~dalek_assets.reconstruction.ffc`) and drops every
+  detection overlapping the FFC square in them (never reported); the rows of an FFC frame that
+  survive carry ``ffc=True``;
+* flags ``masked`` detections, whose box covers at least one treeline pixel, in O(1) per box
+  with a summed-area table of the mask; they stay in the table (the asset stores them,
+  downstream stages ignore them).
+
+Boxes are in the detector's pixel-edge convention (column c spans [c, c+1)).
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pandas as pd
+
+from dalek_assets.ingest.probe import iter_frames
+from dalek_assets.reconstruction.detector import OnnxDetector
+from dalek_assets.reconstruction.ffc import FFCDetector, detect_ffc, drop_ffc_detections
+from dalek_assets.synthetic.mot import write_mot
+
+__all__ = [
+    "DEFAULT_MODEL_PATH",
+    "DETECTION_COLUMNS",
+    "TreelineMask",
+    "default_model_path",
+    "detect_main",
+    "detect_segment",
+    "write_mot_detections",
+]
+
+DEFAULT_MODEL_PATH = Path(__file__).resolve().parents[1] / "resources" / "models" / "detector.onnx"
+DETECTION_COLUMNS = (
+    "frame_index", "x1", "y1", "x2", "y2", "cx", "cy", "w", "h", "area", "aspect", "score",
+    "class_id", "class_name", "masked", "ffc",
+)
+
+
+class TreelineMask:
+    """A treeline mask (bool HxW, True = obstructed) as a summed-area table: does a box cover
+    any masked pixel, in four look-ups per box."""
+
+    def __init__(self, mask: np.ndarray) -> None:
+        m = np.asarray(getattr(mask, "mask", mask))
+        if m.ndim != 2:
+            raise ValueError(f"a treeline mask is 2-D (H, W), got shape {m.shape}")
+        m = m if m.dtype == bool else m > 127
+        self.shape: tuple[int, int] = m.shape
+        self.sat = cv2.integral(m.astype(np.uint8), sdepth=cv2.CV_32S)  # (H+1, W+1)
+
+    def overlaps(self, boxes: np.ndarray) -> np.ndarray:
+        """bool per (x1, y1, x2, y2) box: it covers a masked pixel. Pixel (r, c) spans
+        [c, c+1) x [r, r+1); a degenerate box still covers the pixel it lies in."""
+        b = np.asarray(boxes, dtype=np.float64)
+        if b.size == 0:
+            return np.zeros(len(b), dtype=bool)
+        b = b.reshape(-1, b.shape[-1])
+        h, w = self.shape
+        c0 = np.clip(np.floor(b[:, 0]), 0, w).astype(np.intp)
+        r0 = np.clip(np.floor(b[:, 1]), 0, h).astype(np.intp)
+        c1 = np.clip(np.ceil(b[:, 2]), 0, w).astype(np.intp)
+        r1 = np.clip(np.ceil(b[:, 3]), 0, h).astype(np.intp)
+        c1 = np.maximum(c1, np.minimum(c0 + 1, w))
+        r1 = np.maximum(r1, np.minimum(r0 + 1, h))
+        s = self.sat
+        return (s[r1, c1] - s[r0, c1] - s[r1, c0] + s[r0, c0]) > 0
+
+
+def _empty_frame() -> pd.DataFrame:
+    df = pd.DataFrame({c: np.zeros(0) for c in DETECTION_COLUMNS})
+    return df.astype({"frame_index": np.int64, "class_id": np.int64, "class_name": object,
+                      "masked": bool, "ffc": bool})
+
+
+def _frame_count(path: Path) -> int | None:
+    cap = cv2.VideoCapture(str(path), cv2.CAP_FFMPEG)
+    try:
+        n = int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) if cap.isOpened() else 0
+    finally:
+        cap.release()
+    return n if n > 0 else None
+
+
+def detect_segment(
+    path: str | Path,
+    detector: OnnxDetector,
+    mask: np.ndarray | TreelineMask | None = None,
+    batch: int | None = None,
+    *,
+    ffc: FFCDetector | None = None,
+    ffc_pad: float = 2.0,
+) -> tuple[pd.DataFrame, dict]:
+    """``(detections, summary)`` of one segment (columns :data:`DETECTION_COLUMNS`).
+
+    ``mask``: the camera's treeline mask (bool HxW, a :class:`TreelineMask`, or a camera model
+    with a ``mask``); ``batch``: frames per batch (default: the detector's batch size).
+    ``summary``: frames_read, frames_expected (the container's count), ffc_frames,
+    ffc_dropped, decode_errors, detections, masked_detections, seconds, fps. A file that cannot
+    be opened raises :class:`ValueError` (probe segments first); a decode failure mid-file
+    (an exception, or the stream ending before the container's frame count) ends the segment
+    and is recorded in ``decode_errors``, not raised.
+    """
+    t0 = time.perf_counter()
+    path = Path(path)
+    B = int(batch or detector.batch_size)
+    if B < 1:
+        raise ValueError(f"batch must be >= 1, got {batch}")
+    tmask = None if mask is None else mask if isinstance(mask, TreelineMask) else TreelineMask(mask)
+    expected = _frame_count(path)
+    stream = iter_frames(path)
+    parts: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # (frame idx, det, ffc flag)
+    buf: np.ndarray | None = None
+    index = np.zeros(B, dtype=np.int64)
+    n_read = n_ffc = n_dropped = errors = 0
+    first = True
+    done = False
+    while not done:
+        n = 0
+        while n < B:
+            try:
+                item = next(stream)
+            except StopIteration:
+                done = True
+                break
+            except ValueError:
+                if first:  # cannot be opened: not a mid-file failure
+                    raise
+                errors += 1
+                done = True
+                break
+            except (cv2.error, OSError):
+                errors += 1
+                done = True
+                break
+            first = False
+            i, frame = item
+            if buf is None:
+                buf = np.empty((B, *frame.shape), dtype=np.uint8)
+                if tmask is not None and tmask.shape != frame.shape[:2]:
+                    raise ValueError(f"mask is {tmask.shape}, frames are {frame.shape[:2]}")
+            elif frame.shape != buf.shape[1:]:
+                errors += 1  # the stream changed size: treat as a decode failure
+                done = True
+                break
+            buf[n] = frame
+            index[n] = i
+            n += 1
+        if n == 0:
+            break
+        frames = buf[:n]
+        dets = detector.detect_batch(frames)
+        flags, boxes = detect_ffc(frames, ffc)
+        n_read += n
+        n_ffc += int(flags.sum())
+        for k in range(n):
+            d = dets[k]
+            if flags[k]:
+                d, dropped = drop_ffc_detections(d, boxes[k], ffc_pad)
+                n_dropped += int(dropped.sum())
+            if len(d):
+                parts.append((np.full(len(d), index[k]), d, np.full(len(d), bool(flags[k]))))
+    if expected is not None and n_read < expected and errors == 0:
+        errors = 1  # the decoder stopped before the end the container declares
+
+    df = _table(parts, detector.names, tmask)
+    seconds = time.perf_counter() - t0
+    summary = {
+        "path": str(path),
+        "frames_read": n_read,
+        "frames_expected": expected,
+        "ffc_frames": n_ffc,
+        "ffc_dropped": n_dropped,
+        "decode_errors": errors,
+        "detections": int(len(df)),
+        "masked_detections": int(df["masked"].sum()) if len(df) else 0,
+        "seconds": seconds,
+        "fps": n_read / seconds if seconds > 0 else 0.0,
+    }
+    return df, summary
+
+
+def _table(parts, names: dict[int, str], tmask: TreelineMask | None) -> pd.DataFrame:
+    if not parts:
+        return _empty_frame()
+    frame_index = np.concatenate([p[0] for p in parts])
+    det = np.concatenate([p[1] for p in parts])
+    ffc = np.concatenate([p[2] for p in parts])
+    x1, y1, x2, y2 = det[:, 0], det[:, 1], det[:, 2], det[:, 3]
+    w, h = x2 - x1, y2 - y1
+    cls = det[:, 5].astype(np.int64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        aspect = np.where(h > 0, w / np.where(h > 0, h, 1.0), np.nan)
+    masked = tmask.overlaps(det[:, :4]) if tmask is not None else np.zeros(len(det), bool)
+    ids, inverse = np.unique(cls, return_inverse=True)
+    class_name = np.array([names.get(int(c), f"class_{int(c)}") for c in ids], object)[inverse]
+    return pd.DataFrame({
+        "frame_index": frame_index.astype(np.int64), "x1": x1, "y1": y1, "x2": x2, "y2": y2,
+        "cx": (x1 + x2) / 2, "cy": (y1 + y2) / 2, "w": w, "h": h, "area": w * h,
+        "aspect": aspect, "score": det[:, 4], "class_id": cls, "class_name": class_name,
+        "masked": masked, "ffc": ffc,
+    })
+
+
+def write_mot_detections(
+    df: pd.DataFrame, path: str | Path, *, include_masked: bool = False
+) -> Path:
+    """MOTChallenge detections ``frame,-1,x,y,w,h,score,-1,-1,-1`` with 1-based frames, for SORT
+    (:mod:`~dalek_assets.reconstruction.tracking`); treeline-masked rows are left out unless
+    ``include_masked`` (downstream ignores them)."""
+    if not include_masked and len(df):
+        df = df[~df["masked"].to_numpy(bool)]
+    rows = pd.DataFrame({
+        "frame": df["frame_index"].to_numpy(np.int64) + 1,
+        "id": np.full(len(df), -1, dtype=np.int64),
+        "x": df["x1"].to_numpy(float), "y": df["y1"].to_numpy(float),
+        "w": df["w"].to_numpy(float), "h": df["h"].to_numpy(float),
+        "conf": df["score"].to_numpy(float),
+    })
+    return write_mot(path, rows, kind="det")
+
+
+def default_model_path() -> Path:
+    """The packaged detector, or a :class:`FileNotFoundError` saying how to get one."""
+    if not DEFAULT_MODEL_PATH.is_file():
+        raise FileNotFoundError(
+            f"no packaged detector model at {DEFAULT_MODEL_PATH}: train one with "
+            "`dalek train-detector` (it writes it there), or pass --model PATH.onnx"
+        )
+    return DEFAULT_MODEL_PATH
+
+
+def _camera_mask(video: Path) -> tuple[np.ndarray | None, int | None]:
+    """The treeline mask of the camera named by an archive-style file name, if any."""
+    try:
+        from dalek_assets.calibration.camera import site_cameras
+        from dalek_assets.ingest.archive import parse_segment_name
+        from dalek_assets.site import load_site
+
+        site = load_site()
+        camera, _ = parse_segment_name(video.resolve(), site.archive.pattern)
+        return site_cameras(site)[camera].mask, camera
+    except (ValueError, KeyError, OSError):
+        return None, None
+
+
+def detect_main(video: Path, model: Path | None, out: Path) -> str:
+    """``dalek detect VIDEO [--model M] --out det.txt``: detect every frame, write MOTChallenge
+    detections, return a summary. The treeline mask is the site camera's when the file name
+    follows the archive layout (masked detections are then not written)."""
+    video, out = Path(video), Path(out)
+    model_path = Path(model) if model is not None else default_model_path()
+    if not model_path.is_file():
+        raise FileNotFoundError(f"detector model {model_path} does not exist")
+    detector = OnnxDetector(model_path)
+    mask, camera = _camera_mask(video)
+    df, s = detect_segment(video, detector, mask=mask)
+    write_mot_detections(df, out)
+    written = s["detections"] - s["masked_detections"]
+    lines = [
+        f"{video}: {s['frames_read']} frames in {s['seconds']:.1f} s ({s['fps']:.0f} frames/s), "
+        f"{s['ffc_frames']} FFC frames ({s['ffc_dropped']} detections on the FFC square dropped)",
+        f"  {s['detections']} detections"
+        + (f", {s['masked_detections']} on camera {camera}'s treeline (not written)"
+           if camera is not None else " (no treeline mask: file name not in the archive layout)"),
+        f"  {written} detections -> {out}",
+    ]
+    if s["decode_errors"]:
+        lines.append(
+            f"  decode error: stopped after {s['frames_read']} of {s['frames_expected']} frames"
+        )
+    return "\n".join(lines)
