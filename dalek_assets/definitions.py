@@ -2,13 +2,14 @@
 
 import dagster as dg
 
+from dalek_assets.defs.detection_assets import DetectorResource, detections
 from dalek_assets.defs.ingest_assets import recording_efficiency, video_segments
 from dalek_assets.defs.resources import default_resources
 from dalek_assets.defs.schedules import camera_day_job, daily_camera_day_schedule
 
 defs = dg.Definitions(
-    assets=[video_segments, recording_efficiency],
+    assets=[video_segments, recording_efficiency, detections],
     jobs=[camera_day_job],
     schedules=[daily_camera_day_schedule],
-    resources=default_resources(),
+    resources={**default_resources(), "detector": DetectorResource()},
 )

@@ -17,6 +17,7 @@ import dagster as dg
 from dagster._core.instance.ref import InstanceRef
 
 from dalek_assets.cli import format_table
+from dalek_assets.defs.detection_assets import DetectorResource
 from dalek_assets.defs.partitions import camera_day_key, camera_day_partitions
 from dalek_assets.defs.resources import ArchiveResource, SiteResource, WarehouseResource
 from dalek_assets.paths import project_root
@@ -55,6 +56,7 @@ def run_demo(seed: int, archive: Path, warehouse: Path) -> int:
         "site": SiteResource(),
         "archive": ArchiveResource(root=str(archive)),
         "warehouse": WarehouseResource(root=str(warehouse)),
+        "detector": DetectorResource(),
     }
     assets = list(defs.assets)
     camera_day = dg.AssetSelection.assets(
@@ -78,6 +80,9 @@ def run_demo(seed: int, archive: Path, warehouse: Path) -> int:
         "select camera, day, segments_ok, segments_bad, round(recorded_s) as recorded_s, "
         "round(expected_s) as expected_s, round(efficiency, 4) as efficiency "
         "from recording_efficiency order by camera, day",
+        "select camera, day, count(*) filter (where not masked) as detections, "
+        "count(*) filter (where masked) as masked, round(avg(score), 3) as mean_score "
+        "from detections group by all order by all",
     ):
         print(sql)
         print(format_table(*wh.query(sql)))

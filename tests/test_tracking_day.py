@@ -4,8 +4,9 @@ from datetime import UTC, date, datetime, timedelta
 
 import pandas as pd
 
+from dalek_assets.ids import camera_day_id_base
 from dalek_assets.reconstruction.sort import SortParams
-from dalek_assets.reconstruction.tracking import track_camera_day, track_id_base
+from dalek_assets.reconstruction.tracking import track_camera_day
 
 DAY = date(2024, 1, 15)
 DAY_START = datetime(2024, 1, 15, 5, tzinfo=UTC)  # local midnight (EST)
@@ -37,7 +38,7 @@ def test_a_track_continues_into_the_next_segment():
     segs = segments([t0, t0 + timedelta(seconds=5)])  # 50 frames = 5 s: contiguous
     pts = track_camera_day(moving_object(segs), segs, 1, DAY, DAY_START, FPS)
     assert pts["track_id"].nunique() == 1
-    assert pts["track_id"].iloc[0] == track_id_base(1, DAY) + 1 == 1_2024_0115_0000001
+    assert pts["track_id"].iloc[0] == camera_day_id_base(1, DAY) + 1 == 1_2024_0115_0000001
     assert set(pts["segment"]) == {"seg0.mp4", "seg1.mp4"}
     assert pts["frame"].is_monotonic_increasing
     assert pts["frame"].iloc[0] == 3600 * 10  # frames since local midnight

@@ -9,9 +9,11 @@ from dalek_assets.warehouse.store import Lineage, WriteResult
 
 
 def lineage(context: dg.AssetExecutionContext) -> Lineage:
-    """Run id and the asset's code version, stamped on every row it writes."""
-    code_version = context.assets_def.code_versions_by_key.get(context.asset_key) or "unversioned"
-    return Lineage(run_id=context.run.run_id, code_version=code_version)
+    """Run id and the asset's code version (a multi-asset's outputs share one), stamped on
+    every row it writes."""
+    versions = context.assets_def.code_versions_by_key
+    key = next(iter(sorted(context.selected_asset_keys)))
+    return Lineage(run_id=context.run.run_id, code_version=versions.get(key) or "unversioned")
 
 
 def table_schema(schema: pa.Schema) -> dg.TableSchema:

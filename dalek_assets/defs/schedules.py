@@ -5,13 +5,14 @@ from datetime import timedelta
 
 import dagster as dg
 
+from dalek_assets.defs.detection_assets import detections
 from dalek_assets.defs.ingest_assets import recording_efficiency, video_segments
 from dalek_assets.defs.partitions import camera_day_key, camera_partitions
 from dalek_assets.site import load_site
 
 camera_day_job = dg.define_asset_job(
     "camera_day_job",
-    selection=dg.AssetSelection.assets(video_segments, recording_efficiency),
+    selection=dg.AssetSelection.assets(video_segments, recording_efficiency, detections),
     description="Every camera-day asset of one camera and one local day.",
 )
 

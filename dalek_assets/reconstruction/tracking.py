@@ -6,8 +6,8 @@ consecutive segments are numbered on one clock (frames since local midnight at t
 frames without detections are still tracker steps, and a recording gap of ``g`` frames is bridged
 by ``g`` empty steps while ``g <= max_age`` — a longer gap ends every track, as SORT itself would.
 
-Track ids are unique in the warehouse: ``camera * 10**15 + YYYYMMDD * 10**7 + n``
-(e.g. 1 2024 01 15 0000042 for the 42nd track of camera 1 on 2024-01-15).
+Track ids are unique in the warehouse (:mod:`dalek_assets.ids`): e.g. 1202401150000042 is the
+42nd track of camera 1 on 2024-01-15.
 """
 
 from __future__ import annotations
@@ -17,16 +17,13 @@ from datetime import date, datetime
 import numpy as np
 import pandas as pd
 
+from dalek_assets.ids import camera_day_id_base
 from dalek_assets.reconstruction.sort import Sort, SortParams
 
 TRACK_POINT_COLUMNS = [
     "track_id", "frame", "segment", "frame_index", "timestamp", "x1", "y1", "x2", "y2",
     "detection_id",
 ]
-
-
-def track_id_base(camera: int, day: date) -> int:
-    return int(camera) * 10**15 + int(day.strftime("%Y%m%d")) * 10**7
 
 
 def global_frames(start_utc: pd.Series, frame_index: pd.Series, day_start: datetime,
@@ -64,7 +61,7 @@ def track_camera_day(
     frame_rows = dets.groupby("frame").indices
     boxes = dets[["x1", "y1", "x2", "y2"]].to_numpy(np.float64)
 
-    base = track_id_base(camera, day)
+    base = camera_day_id_base(camera, day)
     out: list[np.ndarray] = []
     tracker, id_offset, last_frame = Sort(params), 0, None
     for seg in segs.itertuples():

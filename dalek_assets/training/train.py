@@ -104,7 +104,7 @@ def train(frames: np.ndarray, boxes: list[np.ndarray], cfg: TrainConfig, log=pri
             opt.step()
             sched.step()
             step += 1
-            parts_sum += [float(loss), parts["box"], parts["obj"], parts["cls"]]
+            parts_sum += [float(loss.detach()), parts["box"], parts["obj"], parts["cls"]]
         n = math.ceil(len(order) / cfg.batch)
         log(f"epoch {epoch + 1}/{cfg.epochs}: loss {parts_sum[0] / n:.4f} (box "
             f"{parts_sum[1] / n:.3f}, obj {parts_sum[2] / n:.4f}, cls {parts_sum[3] / n:.3f}) "

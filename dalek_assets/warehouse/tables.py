@@ -56,10 +56,54 @@ RECORDING_EFFICIENCY = pa.schema(
     ]
 )
 
+DETECTIONS = pa.schema(
+    [
+        pa.field("detection_id", pa.int64()),
+        pa.field("segment", pa.string()),
+        pa.field("frame_index", pa.int32()),
+        pa.field("timestamp", UTC_TS),
+        pa.field("x1", pa.float32()),
+        pa.field("y1", pa.float32()),
+        pa.field("x2", pa.float32()),
+        pa.field("y2", pa.float32()),
+        pa.field("cx", pa.float32()),
+        pa.field("cy", pa.float32()),
+        pa.field("w", pa.float32()),
+        pa.field("h", pa.float32()),
+        pa.field("area", pa.float32()),
+        pa.field("aspect", pa.float32()),
+        pa.field("score", pa.float32()),
+        pa.field("class_id", pa.int16()),
+        pa.field("class_name", pa.string()),
+        pa.field("masked", pa.bool_()),
+        pa.field("ffc", pa.bool_()),
+        pa.field("source", pa.string()),
+    ]
+)
+
+DETECTION_SEGMENTS = pa.schema(
+    [
+        pa.field("segment", pa.string()),
+        pa.field("start_utc", UTC_TS),
+        pa.field("frames_expected", pa.int64()),
+        pa.field("frames_read", pa.int64()),
+        pa.field("ffc_frames", pa.int64()),
+        pa.field("ffc_dropped", pa.int64()),
+        pa.field("decode_errors", pa.int64()),
+        pa.field("detections", pa.int64()),
+        pa.field("masked_detections", pa.int64()),
+        pa.field("error", pa.string()),
+        pa.field("model", pa.string()),
+        pa.field("source", pa.string()),
+    ]
+)
+
 #: table name -> (partition key fields, data fields)
 TABLES: dict[str, tuple[list[pa.Field], pa.Schema]] = {
     "video_segments": (CAMERA_DAY_KEYS, VIDEO_SEGMENTS),
     "recording_efficiency": (CAMERA_DAY_KEYS, RECORDING_EFFICIENCY),
+    "detections": (CAMERA_DAY_KEYS, DETECTIONS),
+    "detection_segments": (CAMERA_DAY_KEYS, DETECTION_SEGMENTS),
 }
 
 
