@@ -7,7 +7,7 @@
     dalek eval detection GT PRED [--iou 0.01] [--min-area A] [--json]
     dalek track det.txt --out tracks.txt        SORT (max-age 100, min-hits 3, IoU 0.3, scale 4)
     dalek eval tracking GT HYP [--iou 0.5] [--json]
-    dalek dataset synthetic-videos|chessboards --out DIR --seed N
+    dalek dataset labeled-frames|synthetic-videos|chessboards --out DIR --seed N
     dalek demo                                  simulate + materialize everything, then report
 """
 
@@ -136,7 +136,13 @@ def cmd_eval_tracking(args) -> int:
 
 
 def cmd_dataset(args) -> int:
-    if args.kind == "synthetic-videos":
+    if args.kind == "labeled-frames":
+        from dalek_assets.synthetic.archive import simulate_archive
+
+        manifest = simulate_archive(Path(args.out), "labeled", seed=args.seed, site=args.site)
+        print(manifest.summary())
+        print(f"ground truth (MOTChallenge, per segment): {Path(args.out) / 'truth'}")
+    elif args.kind == "synthetic-videos":
         from dalek_assets.synthetic.video_dataset import video_dataset_main
 
         print(video_dataset_main(Path(args.out), n_clips=args.clips, seed=args.seed))
@@ -228,7 +234,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.set_defaults(func=cmd_eval_tracking)
 
     p = sub.add_parser("dataset", help="write a benchmark dataset of the simulator")
-    p.add_argument("kind", choices=["synthetic-videos", "chessboards"])
+    p.add_argument("kind", choices=["labeled-frames", "synthetic-videos", "chessboards"])
     p.add_argument("--out", required=True)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--clips", type=int, default=180, help="clips per trajectory type")

@@ -1,4 +1,5 @@
-"""The noise-sky archive simulator: reproducible, on schedule, faulty as planned, FFC visible."""
+"""The archive simulator: reproducible, on schedule, faulty as planned, FFC visible, and only
+segment files in the camera folders (the rendered sky and its truth: test_render, test_truth)."""
 
 import dataclasses
 import hashlib
@@ -23,10 +24,15 @@ from dalek_assets.synthetic import (
     plan_archive,
     simulate_archive,
 )
+from dalek_assets.synthetic.presets import SceneParams
 
 SITE = load_site()
 NO_FAULTS = FaultRates(gap_per_day=0.0, missing=0.0, empty=0.0, truncated=0.0, corrupt=0.0)
-TINY = dict(cameras=[1], days=1, hours=(0,), segments_per_hour=2, segment_seconds=10)
+TINY = dict(cameras=[1], days=1, hours=(0,), segments_per_hour=2, segment_seconds=10,
+            slot_choice="random")
+# The archive's files alone: no ADS-B / weather files, a bare sky (no traffic to simulate);
+# the rendered sky and those files are covered by test_render and test_truth.
+QUICK = dict(pipeline_inputs=False, scene=SceneParams(enabled=False))
 
 
 def _files(root: Path) -> dict[str, str]:
@@ -35,6 +41,11 @@ def _files(root: Path) -> dict[str, str]:
         for p in sorted(root.rglob("*"))
         if p.is_file()
     }
+
+
+def _archive_files(root: Path) -> list[str]:
+    """What the pipeline sees: the camera folders and the manifest (not truth/, opensky/...)."""
+    return sorted(n for n in _files(root) if n.startswith("cam") or n == MANIFEST_FILE)
 
 
 def test_tiny_archive_layout_and_manifest(tmp_path):
@@ -50,8 +61,12 @@ def test_tiny_archive_layout_and_manifest(tmp_path):
         segments_per_hour=2,
         segment_seconds=10,
         faults=NO_FAULTS,
+        slot_choice="random",
     )
-    assert sorted(_files(tmp_path)) == sorted([r.path for r in m.records] + [MANIFEST_FILE])
+    assert _archive_files(tmp_path) == sorted([r.path for r in m.records] + [MANIFEST_FILE])
+    assert {p.name for p in tmp_path.iterdir()} == {
+        "cam1", MANIFEST_FILE, "truth", "opensky", "weather"
+    }
     for r in m.records:
         assert r.fault is None and r.frames == 100 and r.day == date(2024, 1, 15)
         assert parse_segment_name(r.path, SITE.archive.pattern, tz=SITE.tz) == (1, r.start_utc)
@@ -65,9 +80,9 @@ def test_tiny_archive_layout_and_manifest(tmp_path):
 
 
 def test_same_seed_same_archive_different_seed_differs(tmp_path):
-    a = simulate_archive(tmp_path / "a", "demo", seed=11, **TINY)
-    b = simulate_archive(tmp_path / "b", "demo", seed=11, **TINY)
-    c = simulate_archive(tmp_path / "c", "demo", seed=12, **TINY)
+    a = simulate_archive(tmp_path / "a", "demo", seed=11, **TINY, **QUICK)
+    b = simulate_archive(tmp_path / "b", "demo", seed=11, **TINY, **QUICK)
+    c = simulate_archive(tmp_path / "c", "demo", seed=12, **TINY, **QUICK)
     assert a == b
     text = [(tmp_path / d / MANIFEST_FILE).read_text() for d in "ab"]
     assert text[0] == text[1]
@@ -93,6 +108,7 @@ def test_faults_written_as_planned_and_probed_as_such(tmp_path):
         tmp_path,
         "demo",
         seed=2,
+        **QUICK,
         cameras=[2],
         days=1,
         hours=(3,),
@@ -168,7 +184,8 @@ def test_schedule_is_obeyed_camera1(day):
 
 
 def test_demo_archive_on_schedule_and_matches_manifest(tmp_path):
-    m = simulate_archive(tmp_path, "demo", seed=0)
+    # The demo's plan, with short files (the full demo runs in test_demo.py).
+    m = simulate_archive(tmp_path, "demo", seed=0, segment_seconds=3, **QUICK)
     assert set(m.cameras) == {1, 2} and len(m.days) == 2
     cam1_hours = {r.start_utc.astimezone(SITE.tz).hour for r in m.records if r.camera == 1}
     cam2_hours = {r.start_utc.astimezone(SITE.tz).hour for r in m.records if r.camera == 2}
@@ -184,7 +201,7 @@ def test_demo_archive_on_schedule_and_matches_manifest(tmp_path):
 
 def test_ffc_pause_freezes_frame_with_bright_square_top_right(tmp_path):
     ffc = FFCParams(interval_s=3.0, frames=(5, 10))
-    m = simulate_archive(tmp_path, "demo", seed=4, faults=NO_FAULTS, ffc=ffc, **TINY)
+    m = simulate_archive(tmp_path, "demo", seed=4, faults=NO_FAULTS, ffc=ffc, **TINY, **QUICK)
     rec = m.records[0]
     assert len(rec.ffc) >= 2
     paused = np.zeros(rec.frames, bool)
@@ -207,10 +224,12 @@ def test_ffc_pause_freezes_frame_with_bright_square_top_right(tmp_path):
 
 
 def test_sky_is_noise_with_per_camera_level(tmp_path):
+    # The bare sky and treeline (no objects): level, vignetting, temporal noise.
     m = simulate_archive(
         tmp_path,
         "demo",
         seed=8,
+        **QUICK,
         cameras=[1, 2],
         days=1,
         hours=(0,),
@@ -230,6 +249,8 @@ def test_sky_is_noise_with_per_camera_level(tmp_path):
         assert 0.1 < temporal < sky[r.camera].noise_std
         corner = frames[:, :40, :40].mean()
         assert corner < centre.mean()  # vignetting darkens the corners
+        trees = frames[:, 500:, 280:360].mean()
+        assert trees > centre.mean() + 10  # the treeline at the bottom is warmer than the sky
 
 
 def test_overwrite_guard(tmp_path):
@@ -240,11 +261,14 @@ def test_overwrite_guard(tmp_path):
         tmp_path,
         "demo",
         seed=2,
+        **QUICK,
         overwrite=True,
         faults=NO_FAULTS,
         **{**TINY, "segment_seconds": 1},
     )
-    assert sorted(_files(tmp_path)) == sorted([r.path for r in m.records] + [MANIFEST_FILE])
+    assert _archive_files(tmp_path) == sorted([r.path for r in m.records] + [MANIFEST_FILE])
+    assert len(list((tmp_path / "truth").rglob("*.gt.txt"))) == len(m.files())  # no leftovers
+    assert not (tmp_path / "opensky").exists()  # the earlier run's ADS-B went with it
     real = tmp_path / "real"
     (real / "cam1").mkdir(parents=True)
     with pytest.raises(FileExistsError, match="not a simulated archive"):
@@ -295,7 +319,7 @@ def test_big_presets_are_defined_not_run():
 def test_site_pattern_is_used(tmp_path):
     pattern = "{day:%Y%m%d}/c{camera:02d}-{start:%Y%m%d%H%M%S}.mp4"
     site = dataclasses.replace(SITE, archive=dataclasses.replace(SITE.archive, pattern=pattern))
-    m = simulate_archive(tmp_path, "demo", seed=3, site=site, faults=NO_FAULTS, **TINY)
+    m = simulate_archive(tmp_path, "demo", seed=3, site=site, faults=NO_FAULTS, **TINY, **QUICK)
     assert m.pattern == pattern
     assert all(r.path.startswith("20240115/c01-2024011505") for r in m.records)
     listed = list_segments(tmp_path, pattern, 1, date(2024, 1, 15), tz=SITE.tz)

@@ -1,4 +1,4 @@
-"""Noise-sky simulator of the Dalek raw video archive, faults included.
+"""Simulator of the Dalek raw video archive: the rendered sky, its faults and its truth.
 
 It writes what the recorder of the paper (section "The Dalek Infrared Camera Array") leaves on
 disk: per camera, 8-bit 640x512 mp4 segments at 10 fps on the sunshade recording schedule
@@ -12,26 +12,39 @@ site's archive pattern, with the faults a real archive has:
 * flat-field-correction (FFC) pauses: every few minutes the image freezes for 5-10 frames while
   the camera overlays a green square in the top-right corner. The archive is 8-bit grey, so the
   square is rendered as a bright uniform square (default 40x40 px, 10 px from the top and right
-  edges, level 240; see :class:`~dalek_assets.synthetic.presets.FFCParams`).
+  edges, level 240; see :class:`~dalek_assets.synthetic.presets.FFCParams`);
+* blank frames while the sunshade is closed but the camera records (winter closures are on
+  UTC-4, recording_off on local time);
+* per-segment clock errors (the frames show the file name's start + up to +-2 s) and a slowly
+  drifting, once stepped, camera pointing (:mod:`.orientation`).
 
-The sky is noise only (objects come later): a per-camera background level with radial
-vignetting and fixed-pattern noise, plus temporal noise per frame. Temporal noise is not drawn
-pixel by pixel per frame; each camera pre-draws a small bank of noise frames and every output
-frame sums two randomly offset views of the bank (two saturating uint8 adds, ~0.1 ms), so the
-writer runs at the encoder's speed.
+The frames are rendered (:mod:`.render`) through each camera's TRUE model: sky, treeline,
+sensor noise, and the objects of :mod:`.traffic` (airplanes, helicopters) and :mod:`.scene`
+(birds, flocks, clouds, leaves, the Moon), contrast cut by the hour's weather (:mod:`.weather`).
+Beside the camera folders the simulator writes the pipeline's other inputs, ``opensky/``
+(ADS-B, :mod:`.adsb`) and ``weather/`` (Open-Meteo JSON), and the ground truth, ``truth/``
+(:mod:`.truth`), which the pipeline never reads.
 
-The encoder shapes that noise: ``mp4v`` at OpenCV's default bit rate keeps only part of
-low-amplitude temporal noise (measured: 1.0 / 1.5 / 2.0 DN RMS in, 0.3 / 0.4 / 0.6 DN out after
-decoding), and above ~2.5 DN it switches to ~10x larger files at half the speed, so the presets
-stay at 1-2 DN. Measure noise on the decoded video, not from the manifest's ``noise_std``.
+Sensor noise: temporal noise is not drawn pixel by pixel per frame; each camera pre-draws a
+small bank of noise frames and every output frame sums two randomly offset views of the bank
+(two saturating uint8 adds, ~0.1 ms), so the writer runs at the encoder's speed. The encoder
+shapes that noise: ``mp4v`` at OpenCV's default bit rate keeps only part of low-amplitude
+temporal noise (measured: 1.0 / 1.5 / 2.0 DN RMS in, 0.3 / 0.4 / 0.6 DN out after decoding),
+and above ~2.5 DN it switches to ~10x larger files at half the speed, so the presets stay at
+1-2 DN. Measure noise on the decoded video, not from the manifest's ``noise_std``. It also
+flattens faint point objects: a 1.5 px blob of 15 DN does not survive it, one of 30 DN keeps
+~11 DN (which is why the presets' aircraft contrasts are large; distant ones still fade).
 
 Segments start on a ``segment_seconds`` grid in UTC (the 5-minute grid for 300 s) and are
-clipped to the schedule windows and to gaps, so a segment at a boundary is shorter.
+clipped to the schedule windows and to gaps, so a segment at a boundary is shorter. A preset
+samples some slots per hour at random, or (``slot_choice="traffic"``, the demo) the slots where
+the most aircraft cross the camera's field of view above the treeline.
 
 Reproducibility: the layout, faults and sky parameters are drawn from
 ``numpy.random.default_rng([seed, stream, camera, ...])`` keyed by camera and day, so the same
 seed gives the same archive, and dropping a camera from the run leaves the others unchanged.
-The plan (:func:`plan_archive`) is pure and cheap; :func:`simulate_archive` writes it.
+The plan (:func:`plan_archive`) is pure (cheap, unless it picks slots by traffic, which costs
+the day's traffic simulation, ~1 s a day); :func:`simulate_archive` writes it.
 """
 
 from __future__ import annotations
@@ -45,15 +58,29 @@ from collections import Counter
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from datetime import UTC, date, datetime, time, timedelta
+from functools import lru_cache
 from pathlib import Path
+from types import SimpleNamespace
 
 import cv2
 import numpy as np
+import pandas as pd
 
+from dalek_assets.calibration.geodesy import site_frame
 from dalek_assets.ingest.archive import segment_path
-from dalek_assets.ingest.schedule import expected_windows
+from dalek_assets.ingest.schedule import expected_windows, sunshade_closed_windows
 from dalek_assets.site import SiteConfig, load_site
+from dalek_assets.synthetic.orientation import segment_time_error, true_camera_model
 from dalek_assets.synthetic.presets import FFCParams, Preset, get_preset, preset_from_dict
+from dalek_assets.synthetic.render import (
+    aircraft_tracks,
+    camera_view,
+    noise_bank,
+    render_frames,
+    static_sky,
+)
+from dalek_assets.synthetic.scene import SkyScene, WeatherTable
+from dalek_assets.synthetic.truth import TRUTH_DIR, TruthWriter, gt_relpath
 from dalek_assets.synthetic.writer import SegmentWriter
 
 MANIFEST_FILE = "manifest.json"
@@ -327,7 +354,15 @@ def _plan_camera_day(
             ]
             slots = [s for s in slots if _intersect((s, s + timedelta(seconds=seg)), windows)]
             if preset.segments_per_hour is not None and len(slots) > preset.segments_per_hour:
-                pick = rng.choice(len(slots), size=preset.segments_per_hour, replace=False)
+                k = preset.segments_per_hour
+                if preset.slot_choice == "traffic":
+                    busy = _traffic_seconds(site, seed, preset, camera, day)
+                    score = np.array([busy(sl, seg) for sl in slots])
+                    pick = _busiest(score, rng.random(len(slots)), k)
+                elif preset.slot_choice == "first":  # e.g. the video starting on the hour
+                    pick = np.arange(k)
+                else:
+                    pick = rng.choice(len(slots), size=k, replace=False)
                 slots = [slots[i] for i in sorted(pick)]
             for s in slots:
                 slot = (s, s + timedelta(seconds=seg))
@@ -341,6 +376,56 @@ def _plan_camera_day(
     return gaps, records
 
 
+def _busiest(score: np.ndarray, tiebreak: np.ndarray, k: int) -> list[int]:
+    """``k`` slot indices, busiest first, never two neighbours (two looks at one pass are
+    worth less than two passes) unless there is nothing else; random among ties, so an hour
+    without traffic is sampled at random as with ``slot_choice="random"``."""
+    order = np.lexsort((tiebreak, -score)).tolist()
+    chosen: list[int] = []
+    for i in order:
+        if len(chosen) == k:
+            break
+        if all(abs(i - j) > 1 for j in chosen):
+            chosen.append(i)
+    chosen += [i for i in order if i not in chosen][: k - len(chosen)]
+    return chosen
+
+
+@lru_cache(maxsize=4)  # ~30 MB a day of 1 s tracks
+def flights_of_day(site: SiteConfig, day: date, seed: int) -> tuple:
+    """Every flight airborne during a local day (:func:`~.traffic.simulate_flights`: the day's
+    own and the previous day's still flying after midnight), cached."""
+    from dalek_assets.synthetic.traffic import simulate_flights
+
+    return tuple(simulate_flights(site, day, seed))
+
+
+@lru_cache(maxsize=32)
+def _traffic_seconds(site: SiteConfig, seed: int, preset: Preset, camera: int, day: date):
+    """A function (slot start, length s) -> aircraft-seconds in view above the treeline of the
+    camera's true model during the slot (1 s samples); for ``slot_choice="traffic"``."""
+    model = true_camera_model(site, camera, day, seed, preset)
+    t0, t1 = (int(x.timestamp()) for x in _local_day(day, site.tz))
+    count = np.zeros(t1 - t0 + 1, dtype=np.int64)
+    for fl in flights_of_day(site, day, seed):
+        ft = np.asarray(fl.t, dtype=float)
+        a, b = max(t0, math.ceil(ft[0])), min(t1, math.floor(ft[-1]))
+        if b < a:
+            continue
+        t = np.arange(a, b + 1, dtype=float)
+        u, v, _ = model.geodetic_to_pixel(*fl.positions_at(t))
+        ok = model.above_treeline(u, v)
+        np.add.at(count, t[ok].astype(np.int64) - t0, 1)
+    cum = np.concatenate([[0], np.cumsum(count)])
+
+    def busy(start: datetime, seconds: int) -> int:
+        i = int(start.timestamp()) - t0
+        i0, i1 = min(max(i, 0), count.size), min(max(i + seconds, 0), count.size)
+        return int(cum[i1] - cum[i0])
+
+    return busy
+
+
 def _site(site: SiteConfig | str | os.PathLike | None) -> SiteConfig:
     return site if isinstance(site, SiteConfig) else load_site(site)
 
@@ -348,7 +433,8 @@ def _site(site: SiteConfig | str | os.PathLike | None) -> SiteConfig:
 def plan_archive(
     preset: str | Preset, seed: int, site: SiteConfig | str | os.PathLike | None = None
 ) -> Manifest:
-    """The archive a seed gives, without writing anything (pure; reads the schedule table).
+    """The archive a seed gives, without writing anything (pure; reads the schedule table, and
+    with ``slot_choice="traffic"`` simulates the days' traffic to pick the busiest slots).
 
     ``site``: a :class:`SiteConfig`, a site file, or None for the default site.
     """
@@ -404,14 +490,7 @@ class SkyModel:
 
 def sky_base(sky: CameraSky, width: int, height: int, preset: Preset, seed: int) -> np.ndarray:
     """A camera's static sky (float32 DN): level x radial vignetting + pixel and column FPN."""
-    rng = np.random.default_rng([seed, _FPN, sky.camera])
-    y = (np.arange(height, dtype=np.float32) - (height - 1) / 2) / (height / 2)
-    x = (np.arange(width, dtype=np.float32) - (width - 1) / 2) / (width / 2)
-    r2 = (y[:, None] ** 2 + x[None, :] ** 2) / 2.0  # 1 at the corners
-    base = sky.level * (1.0 - sky.vignetting * r2)
-    base += rng.normal(0.0, preset.sky.fpn_std, (height, width)).astype(np.float32)
-    base += rng.normal(0.0, preset.sky.column_fpn_std, (1, width)).astype(np.float32)
-    return base.astype(np.float32)
+    return static_sky(sky, width, height, preset.sky, seed)
 
 
 def make_sky(sky: CameraSky, width: int, height: int, preset: Preset, seed: int) -> SkyModel:
@@ -420,16 +499,11 @@ def make_sky(sky: CameraSky, width: int, height: int, preset: Preset, seed: int)
     Each bank pixel is one of two temporal-noise components, N(0, noise_std / sqrt 2) + offset,
     so that the sum of two views is N(0, noise_std) around the static sky. Drawing the bank once
     per camera (~70 ms) instead of 327k normals per frame is what makes the writer run at the
-    encoder's speed.
+    encoder's speed. (The rendered archive uses the same pieces: :mod:`.render`.)
     """
     base = sky_base(sky, width, height, preset, seed)
     low = np.clip(np.rint(base - 2 * _NOISE_OFFSET), 0, 255).astype(np.uint8)
-    rng = np.random.default_rng([seed, _BANK, sky.camera])
-    m = _BANK_MARGIN
-    bank = rng.standard_normal((_BANK_FRAMES, height + m, width + m), dtype=np.float32)
-    bank *= sky.noise_std / math.sqrt(2.0)
-    bank += _NOISE_OFFSET
-    return SkyModel(low=low, bank=np.clip(np.rint(bank), 0, 255).astype(np.uint8))
+    return SkyModel(low=low, bank=noise_bank(sky, width, height, seed))
 
 
 def noise_frames(
@@ -490,29 +564,59 @@ def _segment_rng(seed: int, rec: SegmentRecord) -> np.random.Generator:
     return np.random.default_rng([seed, _PIXELS, rec.camera, int(rec.start_utc.timestamp())])
 
 
+#: What a simulation writes at the archive root besides the camera folders (never inside them).
+ADSB_DIR = "opensky"
+WEATHER_DIR = "weather"
+AIRCRAFT_DATABASE = "aircraft_database.csv"
+_OUTPUTS = (MANIFEST_FILE, TRUTH_DIR, ADSB_DIR, WEATHER_DIR)
+
+
 def _write_record(
-    out: Path, rec: SegmentRecord, model: SkyModel, preset: Preset, seed: int, fps: float
-) -> None:
+    out: Path,
+    rec: SegmentRecord,
+    *,
+    view,
+    tracks,
+    preset: Preset,
+    seed: int,
+    fps: float,
+    t_start: float,
+    closed,
+    weather: WeatherTable,
+    truth: TruthWriter,
+) -> str | None:
+    """Write one planned file; returns its gt path when frames were rendered."""
     path = out / rec.path
     rng = _segment_rng(seed, rec)
     if rec.fault == "empty":
         _write_bytes_atomic(path, b"")
-        return
+        return None
     if rec.fault == "corrupt":
         _write_bytes_atomic(path, rng.bytes(int(rng.integers(4096, 262144))))
-        return
-    h, w = model.shape
-    with SegmentWriter(path, fps=fps, width=w, height=h) as writer:
-        for frame in noise_frames(model, rec.frames, rng, rec.ffc, preset.ffc):
-            writer.write(frame)
+        return None
+    h, w = view.shape
+    sink = truth.segment(rec.camera, rec.day, rec.path)
+    try:
+        with SegmentWriter(path, fps=fps, width=w, height=h) as writer:
+            frames = render_frames(
+                view, tracks, t_start, rec.frames, fps, rng, ffc=rec.ffc, ffc_params=preset.ffc,
+                closed=closed, weather=weather, scene=preset.scene, sink=sink,
+            )
+            for frame in frames:
+                writer.write(frame)
+    except BaseException:
+        sink.abort()
+        raise
+    sink.close()
     if rec.fault == "truncated":
         data = path.read_bytes()
         _write_bytes_atomic(path, data[: max(1, int(len(data) * rec.cut_fraction))])
+    return gt_relpath(rec.camera, rec.day, rec.path)
 
 
 def _prepare_out(out: Path, overwrite: bool) -> None:
     out.mkdir(parents=True, exist_ok=True)
-    existing = [p for p in out.iterdir() if p.name == MANIFEST_FILE or p.name.startswith("cam")]
+    existing = [p for p in out.iterdir() if p.name in _OUTPUTS or p.name.startswith("cam")]
     if not existing:
         return
     if not overwrite:
@@ -522,14 +626,62 @@ def _prepare_out(out: Path, overwrite: bool) -> None:
         )
     if not (out / MANIFEST_FILE).is_file():
         raise FileExistsError(
-            f"{out} holds cam* files but no {MANIFEST_FILE}: not a simulated archive, refusing "
-            "to delete it"
+            f"{out} holds {existing[0].name} but no {MANIFEST_FILE}: not a simulated archive, "
+            "refusing to delete it"
         )
     for p in existing:
         if p.is_dir():
             shutil.rmtree(p)
         else:
             p.unlink()
+
+
+def _write_pipeline_inputs(out: Path, site: SiteConfig, preset: Preset, seed: int, weather_df):
+    """ADS-B (OpenSky state-vector files + aircraft database) and Open-Meteo weather JSON.
+
+    ADS-B covers every flight airborne during the preset's days (midnight crossers from the day
+    before included), all hours, not only the sampled ones: the paper's acceptance needs the
+    aircraft in range while nothing was recorded too. It is built a local day at a time (each
+    flight once, by ``flight_id``); the rows of the UTC hours after a day's end wait for the
+    next day's flights, so every hourly file is written once, whole, and memory stays at a
+    day's worth of state vectors for long presets.
+    """
+    from dalek_assets.synthetic.adsb import (
+        adsb_state_vectors,
+        write_aircraft_database,
+        write_state_vector_files,
+    )
+    from dalek_assets.synthetic.weather import write_open_meteo_json
+
+    adsb = out / ADSB_DIR
+    emitted: set[str] = set()
+    fleet: dict[str, SimpleNamespace] = {}  # what the aircraft database needs, per icao24
+    carry = None
+    for day in preset.days:
+        new = [f for f in flights_of_day(site, day, seed) if f.flight_id not in emitted]
+        emitted.update(f.flight_id for f in new)
+        for f in new:
+            fleet.setdefault(f.icao24, SimpleNamespace(
+                icao24=f.icao24, typecode=f.typecode, operator_icao=f.operator_icao,
+                lane=f.lane, registration=f.registration,
+            ))
+        df = adsb_state_vectors(new, seed)
+        if carry is not None:
+            df = pd.concat([carry, df], ignore_index=True)
+        cut = int(_local_day(day, site.tz)[1].timestamp()) // 3600 * 3600
+        later = df["time"].to_numpy() >= cut
+        write_state_vector_files(df[~later], adsb)
+        carry = df[later]
+    if carry is not None and len(carry):
+        write_state_vector_files(carry, adsb)
+    adsb.mkdir(parents=True, exist_ok=True)
+    write_aircraft_database(list(fleet.values()), adsb / AIRCRAFT_DATABASE)
+    times = pd.to_datetime(weather_df["time"], utc=True)
+    for day in preset.days:
+        a, b = _local_day(day, site.tz)
+        sel = (times >= pd.Timestamp(a)) & (times < pd.Timestamp(b))
+        part = weather_df[sel.to_numpy()].reset_index(drop=True)
+        write_open_meteo_json(part, out / WEATHER_DIR / f"{day.isoformat()}.json", site)
 
 
 def simulate_archive(
@@ -541,16 +693,23 @@ def simulate_archive(
     cameras: Sequence[int] | None = None,
     days: int | None = None,
     overwrite: bool = False,
+    pipeline_inputs: bool = True,
     **overrides,
 ) -> Manifest:
-    """Write a noise-sky archive for ``preset`` under ``out`` and return its :class:`Manifest`.
+    """Write a rendered archive for ``preset`` under ``out`` and return its :class:`Manifest`.
 
-    ``cameras`` and ``days`` (a number of days from the preset's first day) and any other
-    :class:`Preset` field given in ``overrides`` (e.g. ``segment_seconds=10``,
-    ``segments_per_hour=2``, ``hours=(0,)``) replace the preset's. ``manifest.json`` is written
-    last, at ``out``; ``overwrite=True`` replaces an earlier simulation in ``out`` (only one
-    that has a manifest).
+    Beside the camera folders it writes the pipeline's other inputs, ``opensky/`` (ADS-B state
+    vectors ``states_YYYY-MM-DD-HH.csv.gz`` and ``aircraft_database.csv``) and ``weather/``
+    (Open-Meteo JSON, one file per local day), unless ``pipeline_inputs=False`` (they cost ~2 s
+    a day whatever is rendered; tests of the videos alone skip them), and the ground truth,
+    ``truth/`` (see :mod:`.truth`). ``cameras`` and ``days`` (a number of days from the
+    preset's first day) and any other :class:`Preset` field given in ``overrides`` (e.g.
+    ``segment_seconds=10``, ``segments_per_hour=2``, ``hours=(0,)``) replace the preset's.
+    ``manifest.json`` is written last, at ``out``; ``overwrite=True`` replaces an earlier
+    simulation in ``out`` (only one that has a manifest).
     """
+    from dalek_assets.synthetic.weather import simulate_weather
+
     p = get_preset(preset)
     if cameras is not None:
         overrides["cameras"] = tuple(int(c) for c in cameras)
@@ -562,12 +721,56 @@ def simulate_archive(
     manifest = plan_archive(p, seed, site)
     out = Path(out)
     _prepare_out(out, overwrite)
+    weather_df = simulate_weather(site, list(p.days), seed)
+    weather = WeatherTable(weather_df)
+    if pipeline_inputs:
+        _write_pipeline_inputs(out, site, p, seed, weather_df)
+    scene = SkyScene(site, seed, p.scene, weather)
+    frame = site_frame(site)
     skies = {s.camera: s for s in manifest.sky}
-    for cam in manifest.cameras:
-        cfg = site.camera(cam)
-        model = make_sky(skies[cam], cfg.width, cfg.height, p, seed)
-        for rec in manifest.records:
-            if rec.camera == cam and rec.has_file:
-                _write_record(out, rec, model, p, seed, manifest.fps)
+    truth = TruthWriter(out)
+    try:
+        for day in manifest.days:
+            aircraft = []
+            if p.scene.enabled and p.scene.aircraft:
+                aircraft = aircraft_tracks(flights_of_day(site, day, seed), frame, day, seed,
+                                           p.scene)
+            for cam in manifest.cameras:
+                recs = [r for r in manifest.records if r.camera == cam and r.day == day]
+                if not recs:
+                    continue
+                closed = [
+                    (a.timestamp(), b.timestamp())
+                    for a, b in sunshade_closed_windows(site, cam, day)
+                ]
+                view = None
+                for rec in recs:
+                    err = segment_time_error(seed, cam, rec.start_utc, p)
+                    gt = None
+                    if rec.has_file:
+                        if view is None:
+                            model = true_camera_model(site, cam, day, seed, p)
+                            view = camera_view(model, skies[cam], seed, p.sky, p.scene)
+                        t0 = rec.start_utc.timestamp() + err
+                        t1 = t0 + rec.frames / manifest.fps
+                        tracks = scene.objects(t0, t1, cam)
+                        tracks += [a for a in aircraft if a.overlaps(t0, t1)]
+                        gt = _write_record(
+                            out, rec, view=view, tracks=tracks, preset=p, seed=seed,
+                            fps=manifest.fps, t_start=t0, closed=closed, weather=weather,
+                            truth=truth,
+                        )
+                    n_closed = _closed_frames(rec, err, closed, manifest.fps)
+                    truth.add_segment(rec, err, n_closed, gt)
+            truth.finish_day(day)
+        truth.close(site, p, seed, manifest.cameras)
+    except BaseException:
+        truth.abort()
+        raise
     _write_bytes_atomic(out / MANIFEST_FILE, manifest.to_json().encode())
     return manifest
+
+
+def _closed_frames(rec: SegmentRecord, err: float, closed, fps: float) -> int:
+    t = rec.start_utc.timestamp() + err + np.arange(rec.frames) / fps
+    return int(sum(((t >= a) & (t < b)).sum() for a, b in closed))

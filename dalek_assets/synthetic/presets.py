@@ -1,24 +1,31 @@
-"""Presets of the simulated noise-sky archive: which cameras, days and hours, and how faulty.
+"""Presets of the simulated archive: which cameras, days and hours, how faulty, what sky.
 
 The real archive (paper, section "The Dalek Infrared Camera Array") runs from November 2023 to
 May 2024 with eight cameras recording 5-minute segments on the sunshade schedule; uptime only
 stabilised in January 2024 and cameras 2 and 6 lost the most time to a failing USB cable until
-it was replaced. The presets sample that archive: ``demo`` is tiny and fast, the others are
-placeholders for larger runs.
+it was replaced. The presets sample that archive: ``demo`` is tiny and fast (and picks, in each
+sampled hour, the slots where airplanes cross the cameras' fields of view, so that it shows
+traffic: ``slot_choice="traffic"``), the others are placeholders for larger runs. Every preset
+also says what the rendered sky holds (:class:`SceneParams`) and how the true camera pointing
+departs from the site file (:class:`OrientationParams`: drift, and a 1.5 deg step of camera 3
+on the 10th day; the 4th day for ``week``).
 
-Cost: the simulator writes ~700-1000 frames/s on this 2-core machine, the speed of OpenCV's
-mp4v encoder (``benchmarks/simulate.py``): ~3-4 s and ~2.4 MB per full 5-minute segment (3000
-frames at 1.5 DN noise). Planned figures (seed 0, schedule and faults applied; the upper bound
-from :func:`upper_bound_frames` ignores the schedule):
+Cost, measured on this 2-core machine (``benchmarks/simulate.py``; a sample of 23 full
+5-minute segments of the ``week`` preset, cameras 1, 5 and 7 at 0, 6, 17 and 18 h): rendering +
+encoding runs at ~730 frames/s for typical segments (the mp4v encoder alone: ~1000; a busy
+segment with ~10 objects in every frame: ~500-570), i.e. ~4 s and ~3.6 MB per full segment,
+plus ~0.1 MB of truth per segment and, per simulated day, ~2.5 s and ~3.7 MB of ADS-B files.
+Planned figures (seed 0, schedule and faults applied; the upper bound from
+:func:`upper_bound_frames` ignores the schedule):
 
-=========== ======= ==== ===== =========== ======== =========== ========= ==========
+=========== ======= ==== ===== =========== ======== =========== ========= ===================
 preset      cameras days hours segs / hour segments frames      time      disk
-=========== ======= ==== ===== =========== ======== =========== ========= ==========
-demo        1, 2    2    3     2 x 30 s    20       6 000       ~10 s     ~5 MB
-week        1-8     7    24    3 x 300 s   2 835    8.5 M       ~2.5-3 h  ~7 GB
-month       1-8     31   24    2 x 300 s   8 370    25 M        ~7-10 h   ~20 GB
-five-months 1-8     213  24    1 x 300 s   28 755   86 M        ~24-34 h  ~70 GB
-=========== ======= ==== ===== =========== ======== =========== ========= ==========
+=========== ======= ==== ===== =========== ======== =========== ========= ===================
+demo        1, 2    2    3     2 x 30 s    20       6 000       ~15 s     ~6 MB + 8 MB inputs
+week        1-8     7    24    3 x 300 s   2 835    8.5 M       ~3-3.5 h  ~10 GB
+month       1-8     31   24    2 x 300 s   8 370    25 M        ~9-10 h   ~30 GB
+five-months 1-8     213  24    1 x 300 s   28 755   86 M        ~30-34 h  ~100 GB
+=========== ======= ==== ===== =========== ======== =========== ========= ===================
 
 Only ``demo`` is meant to run routinely; the others are placeholders (their plans, without
 pixels, take a few seconds: :func:`~dalek_assets.synthetic.archive.plan_archive`).
@@ -92,6 +99,78 @@ class FFCParams:
 
 
 @dataclass(frozen=True)
+class OrientationParams:
+    """How the TRUE pointing of each camera departs from the site file (paper, "Monitoring Camera
+    Orientation Changes"): a slow smooth drift (thermal expansion of the bench; ``drift_deg`` is
+    the largest change over ``drift_days``), plus one sudden step of ``step_deg`` (d_az, d_el,
+    d_roll) on camera ``step_camera`` from local day ``step_day`` (0-based index from the
+    preset's first day) on, as after a dome opening: the weekly ADS-B refit must find it, and
+    1.5 deg trips the paper's 1-degree alarm. ``step_camera=None`` disables the step.
+
+    ``timestamp_error_s``: each segment's frames show the sky at the file name's start plus an
+    error uniform in +-timestamp_error_s (paper: "less-than-ideal timestamp accuracy", the
+    pipeline matches ADS-B within +-5 s).
+    """
+
+    drift_deg: float = 0.2
+    drift_days: float = 30.0
+    step_camera: int | None = 3
+    step_day: int = 9
+    step_deg: tuple[float, float, float] = (1.5, 0.0, 0.0)
+    timestamp_error_s: float = 2.0
+
+    def __post_init__(self) -> None:
+        if self.drift_deg < 0 or self.drift_days <= 0 or self.timestamp_error_s < 0:
+            raise ValueError("drift_deg, timestamp_error_s must be >= 0 and drift_days > 0")
+        if len(self.step_deg) != 3 or self.step_day < 0:
+            raise ValueError("step_deg is (d_az, d_el, d_roll) and step_day >= 0")
+
+
+@dataclass(frozen=True)
+class SceneParams:
+    """What the rendered sky holds besides noise (paper, "Environment Effects on Spatial
+    Distribution of Detection Counts per Camera": airplanes, birds and their perches at the
+    treeline, blowing leaves, cloud edges, the Moon on cameras 1 and 4 at night, the FFC square).
+
+    Rates are for the whole sky around the site (every camera sees its share): birds and flocks
+    at their dawn/dusk peak, clouds per hour at 100 % cloud cover, leaves per daylight hour at
+    full wind. Contrasts are peak DN over the sky at an IR contrast factor of 1 (before the
+    weather and range attenuation). ``enabled=False`` renders the bare sky and treeline only.
+    """
+
+    enabled: bool = True
+    aircraft: bool = True
+    birds_per_hour: float = 150.0
+    flocks_per_hour: float = 12.0
+    clouds_per_hour: float = 30.0
+    leaves_per_hour: float = 300.0
+    moon: bool = True
+    moon_cameras: tuple[int, ...] = (1, 4)
+    night_sun_elevation_deg: float = -6.0
+    aircraft_dn: tuple[float, float] = (80.0, 160.0)
+    bird_dn: tuple[float, float] = (30.0, 70.0)
+    leaf_dn: tuple[float, float] = (10.0, 30.0)
+    cloud_dn: tuple[float, float] = (3.0, 10.0)
+    moon_dn: float = 120.0
+    psf_px: float = 1.5  # optical blur (FWHM, px) a sub-pixel object is drawn with
+    tree_dn: tuple[float, float] = (20.0, 45.0)  # trees are warmer than the sky by this much
+    blank_level: float = 40.0  # grey level seen while the sunshade is closed
+
+    def __post_init__(self) -> None:
+        rates = (self.birds_per_hour, self.flocks_per_hour, self.clouds_per_hour,
+                 self.leaves_per_hour)
+        if min(rates) < 0:
+            raise ValueError(f"scene rates must be >= 0, got {rates}")
+        if not 40 <= self.blank_level <= 255:
+            raise ValueError("blank_level must be in [40, 255] (the noise bank needs 32 DN)")
+
+
+#: How ``plan_archive`` picks the sampled slots of an hour: at random, or the slots where the
+#: most airplanes cross the camera's field of view (the demo, so that it shows traffic).
+SLOT_CHOICES = ("random", "traffic", "first")
+
+
+@dataclass(frozen=True)
 class Preset:
     """What to simulate: cameras, days (local), sampled local hours and segment sampling.
 
@@ -109,8 +188,13 @@ class Preset:
     faults: FaultRates = field(default_factory=FaultRates)
     sky: SkyParams = field(default_factory=SkyParams)
     ffc: FFCParams = field(default_factory=FFCParams)
+    orientation: OrientationParams = field(default_factory=OrientationParams)
+    scene: SceneParams = field(default_factory=SceneParams)
+    slot_choice: str = "random"
 
     def __post_init__(self) -> None:
+        if self.slot_choice not in SLOT_CHOICES:
+            raise ValueError(f"preset {self.name!r}: slot_choice must be one of {SLOT_CHOICES}")
         if not self.cameras or self.n_days < 1 or self.segment_seconds < 1:
             raise ValueError(f"preset {self.name!r}: needs cameras, n_days >= 1, segment >= 1 s")
         if self.hours is not None and not all(0 <= h <= 23 for h in self.hours):
@@ -158,6 +242,21 @@ PRESETS: dict[str, Preset] = {
             corrupt=0.06,
         ),
         ffc=FFCParams(interval_s=20.0),
+        slot_choice="traffic",
+    ),
+    # Benchmark dataset (a), like the paper's hand-labeled set: per camera, the five-minute
+    # videos starting at midnight, noon and 6 PM local time ("first" slot of those hours), on a
+    # few January days, without file faults; the ground truth is in truth/.
+    "labeled": Preset(
+        name="labeled",
+        cameras=ALL_CAMERAS,
+        first_day=date(2024, 1, 8),
+        n_days=3,
+        hours=(0, 12, 18),
+        segments_per_hour=1,
+        segment_seconds=300,
+        faults=FaultRates(gap_per_day=0.0, missing=0.0, empty=0.0, truncated=0.0, corrupt=0.0),
+        slot_choice="first",
     ),
     "week": Preset(
         name="week",
@@ -167,6 +266,7 @@ PRESETS: dict[str, Preset] = {
         hours=None,
         segments_per_hour=3,
         segment_seconds=300,
+        orientation=OrientationParams(step_day=3),  # the step inside the week
     ),
     "month": Preset(
         name="month",
@@ -206,9 +306,17 @@ def _tuples(value):
 
 def preset_from_dict(data: dict) -> Preset:
     """Rebuild a :class:`Preset` from its JSON form (as stored in ``manifest.json``)."""
-    nested = {"faults": FaultRates, "sky": SkyParams, "ffc": FFCParams}
+    nested = {
+        "faults": FaultRates,
+        "sky": SkyParams,
+        "ffc": FFCParams,
+        "orientation": OrientationParams,
+        "scene": SceneParams,
+    }
     kwargs = {}
     for f in fields(Preset):
+        if f.name not in data and f.name in ("orientation", "scene", "slot_choice"):
+            continue  # a manifest written before these existed: defaults
         value = data[f.name]
         if f.name in nested:
             value = nested[f.name](**{k: _tuples(v) for k, v in value.items()})
