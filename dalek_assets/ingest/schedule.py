@@ -94,14 +94,31 @@ def _hours_window(day: date, rng: HourRange, tz) -> Window:
     return start.astimezone(UTC), end.astimezone(UTC)
 
 
-def _subtract(window: Window, hole: Window) -> list[Window]:
-    start, end = window
-    parts = []
-    if hole[0] > start:
-        parts.append((start, min(end, hole[0])))
-    if hole[1] < end:
-        parts.append((max(start, hole[1]), end))
-    return [p for p in parts if p[1] > p[0]]
+def intersect_windows(window: Window, windows: list[Window] | tuple[Window, ...]) -> list[Window]:
+    """The parts of ``window`` inside any of ``windows`` (assumed disjoint)."""
+    out = []
+    for s, e in windows:
+        lo, hi = max(window[0], s), min(window[1], e)
+        if hi > lo:
+            out.append((lo, hi))
+    return out
+
+
+def subtract_windows(windows, holes) -> list[Window]:
+    """``windows`` minus every hole in ``holes``."""
+    out = list(windows)
+    for hs, he in holes:
+        nxt = []
+        for s, e in out:
+            if he <= s or hs >= e:
+                nxt.append((s, e))
+                continue
+            if hs > s:
+                nxt.append((s, hs))
+            if he < e:
+                nxt.append((he, e))
+        out = nxt
+    return out
 
 
 def expected_windows(site: SiteConfig, camera_id: int, day: date) -> list[Window]:
@@ -111,7 +128,7 @@ def expected_windows(site: SiteConfig, camera_id: int, day: date) -> list[Window
     off = schedule.recording_off.get(int(camera_id))
     if off is None:
         return [day_window]
-    return _subtract(day_window, _hours_window(day, off, site.tz))
+    return subtract_windows([day_window], [_hours_window(day, off, site.tz)])
 
 
 def expected_seconds(site: SiteConfig, camera_id: int, day: date) -> float:

@@ -57,7 +57,7 @@ import shutil
 from collections import Counter
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
-from datetime import UTC, date, datetime, time, timedelta
+from datetime import UTC, date, datetime, timedelta
 from functools import lru_cache
 from pathlib import Path
 from types import SimpleNamespace
@@ -68,7 +68,13 @@ import pandas as pd
 
 from dalek_assets.calibration.geodesy import site_frame
 from dalek_assets.ingest.archive import segment_path
-from dalek_assets.ingest.schedule import expected_windows, sunshade_closed_windows
+from dalek_assets.ingest.schedule import (
+    expected_windows,
+    intersect_windows,
+    local_day_bounds,
+    subtract_windows,
+    sunshade_closed_windows,
+)
 from dalek_assets.site import SiteConfig, load_site
 from dalek_assets.synthetic.orientation import segment_time_error, true_camera_model
 from dalek_assets.synthetic.presets import FFCParams, Preset, get_preset, preset_from_dict
@@ -249,37 +255,6 @@ def _jsonable(obj):
 # ----------------------------------------------------------------------------------- planning
 
 
-def _local_day(day: date, tz) -> Window:
-    start = datetime.combine(day, time(0), tzinfo=tz).astimezone(UTC)
-    end = datetime.combine(day + timedelta(days=1), time(0), tzinfo=tz).astimezone(UTC)
-    return start, end
-
-
-def _intersect(a: Window, windows: Sequence[Window]) -> list[Window]:
-    out = []
-    for s, e in windows:
-        lo, hi = max(a[0], s), min(a[1], e)
-        if hi > lo:
-            out.append((lo, hi))
-    return out
-
-
-def _subtract(windows: Sequence[Window], holes: Sequence[Window]) -> list[Window]:
-    out = list(windows)
-    for hs, he in holes:
-        nxt = []
-        for s, e in out:
-            if he <= s or hs >= e:
-                nxt.append((s, e))
-                continue
-            if hs > s:
-                nxt.append((s, hs))
-            if he < e:
-                nxt.append((he, e))
-        out = nxt
-    return out
-
-
 def _draw_ffc(
     rng: np.random.Generator, n_frames: int, fps: float, ffc: FFCParams
 ) -> tuple[tuple[int, int], ...]:
@@ -302,7 +277,7 @@ def _plan_camera_day(
     tz = site.tz
     fps = site.archive.fps
     seg = preset.segment_seconds
-    day_start, day_end = _local_day(day, tz)
+    day_start, day_end = local_day_bounds(day, tz)
     windows = expected_windows(site, camera, day)
 
     gaps: list[Gap] = []
@@ -312,7 +287,7 @@ def _plan_camera_day(
         hours = rng.uniform(*preset.faults.gap_hours)
         end = min(day_end, start + timedelta(seconds=int(hours * 3600)))
         gaps.append(Gap(camera, start, end))
-    live = _subtract(windows, [(g.start_utc, g.end_utc) for g in gaps])
+    live = subtract_windows(windows, [(g.start_utc, g.end_utc) for g in gaps])
 
     f = preset.faults
     thresholds = np.cumsum([f.missing, f.empty, f.truncated, f.corrupt])
@@ -352,7 +327,8 @@ def _plan_camera_day(
             slots = [
                 datetime.fromtimestamp(k * seg, UTC) for k in range(-(-h0 // seg), -(-h1 // seg))
             ]
-            slots = [s for s in slots if _intersect((s, s + timedelta(seconds=seg)), windows)]
+            step = timedelta(seconds=seg)
+            slots = [s for s in slots if intersect_windows((s, s + step), windows)]
             if preset.segments_per_hour is not None and len(slots) > preset.segments_per_hour:
                 k = preset.segments_per_hour
                 if preset.slot_choice == "traffic":
@@ -366,9 +342,9 @@ def _plan_camera_day(
                 slots = [slots[i] for i in sorted(pick)]
             for s in slots:
                 slot = (s, s + timedelta(seconds=seg))
-                pieces = _intersect(slot, live)
+                pieces = intersect_windows(slot, live)
                 if not pieces:
-                    scheduled = _intersect(slot, windows)
+                    scheduled = intersect_windows(slot, windows)
                     record(scheduled[0][0], scheduled[0][1], "gap")
                 for a, b in pieces:
                     record(a, b, None)
@@ -405,7 +381,7 @@ def _traffic_seconds(site: SiteConfig, seed: int, preset: Preset, camera: int, d
     """A function (slot start, length s) -> aircraft-seconds in view above the treeline of the
     camera's true model during the slot (1 s samples); for ``slot_choice="traffic"``."""
     model = true_camera_model(site, camera, day, seed, preset)
-    t0, t1 = (int(x.timestamp()) for x in _local_day(day, site.tz))
+    t0, t1 = (int(x.timestamp()) for x in local_day_bounds(day, site.tz))
     count = np.zeros(t1 - t0 + 1, dtype=np.int64)
     for fl in flights_of_day(site, day, seed):
         ft = np.asarray(fl.t, dtype=float)
@@ -668,7 +644,7 @@ def _write_pipeline_inputs(out: Path, site: SiteConfig, preset: Preset, seed: in
         df = adsb_state_vectors(new, seed)
         if carry is not None:
             df = pd.concat([carry, df], ignore_index=True)
-        cut = int(_local_day(day, site.tz)[1].timestamp()) // 3600 * 3600
+        cut = int(local_day_bounds(day, site.tz)[1].timestamp()) // 3600 * 3600
         later = df["time"].to_numpy() >= cut
         write_state_vector_files(df[~later], adsb)
         carry = df[later]
@@ -678,7 +654,7 @@ def _write_pipeline_inputs(out: Path, site: SiteConfig, preset: Preset, seed: in
     write_aircraft_database(list(fleet.values()), adsb / AIRCRAFT_DATABASE)
     times = pd.to_datetime(weather_df["time"], utc=True)
     for day in preset.days:
-        a, b = _local_day(day, site.tz)
+        a, b = local_day_bounds(day, site.tz)
         sel = (times >= pd.Timestamp(a)) & (times < pd.Timestamp(b))
         part = weather_df[sel.to_numpy()].reset_index(drop=True)
         write_open_meteo_json(part, out / WEATHER_DIR / f"{day.isoformat()}.json", site)

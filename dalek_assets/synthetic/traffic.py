@@ -51,12 +51,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, fields
-from datetime import UTC, date, datetime, time, timedelta
+from datetime import date, datetime, timedelta
 from functools import lru_cache
 
 import numpy as np
 
 from dalek_assets.calibration.geodesy import site_frame
+from dalek_assets.ingest.schedule import local_day_bounds
 from dalek_assets.synthetic.aircraft_types import AIRCRAFT_TYPES, AircraftType, aircraft_type
 
 __all__ = [
@@ -1074,9 +1075,7 @@ class _Spec:
 
 
 def _local_day_bounds(site, day: date) -> tuple[float, float]:
-    tz = site.tz
-    start = datetime.combine(day, time(0), tzinfo=tz).astimezone(UTC)
-    end = datetime.combine(day + timedelta(days=1), time(0), tzinfo=tz).astimezone(UTC)
+    start, end = local_day_bounds(day, site.tz)
     return start.timestamp(), end.timestamp()
 
 
