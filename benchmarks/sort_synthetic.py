@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from dalek_assets.mot import read_mot
 from dalek_assets.reconstruction.metrics import (
     PipelineCounts,
     combine,
@@ -30,7 +31,6 @@ from dalek_assets.reconstruction.metrics import (
 )
 from dalek_assets.reconstruction.sort import SortParams
 from dalek_assets.reconstruction.tracking import track_mot_detections
-from dalek_assets.synthetic.mot import read_mot
 from dalek_assets.synthetic.video_dataset import generate_video_dataset
 
 TYPES = ("curved", "piecewise", "straight")

@@ -110,8 +110,8 @@ def _sort_params(args):
 
 
 def cmd_track(args) -> int:
+    from dalek_assets.mot import read_mot, write_mot
     from dalek_assets.reconstruction.tracking import track_mot_detections
-    from dalek_assets.synthetic.mot import read_mot, write_mot
 
     dets = read_mot(args.detections, kind="det")
     hyp = track_mot_detections(dets, _sort_params(args))
@@ -122,8 +122,8 @@ def cmd_track(args) -> int:
 
 
 def cmd_eval_tracking(args) -> int:
+    from dalek_assets.mot import read_mot
     from dalek_assets.reconstruction.metrics import tracking_metrics
-    from dalek_assets.synthetic.mot import read_mot
 
     m = tracking_metrics(read_mot(args.gt, kind="gt"), read_mot(args.hyp, kind="det"),
                          iou=args.iou).to_dict()

@@ -10,6 +10,7 @@ import pandas as pd
 import pytest
 from scipy.optimize import linear_sum_assignment
 
+from dalek_assets.mot import write_mot
 from dalek_assets.reconstruction.detection_metrics import (
     area_sweep,
     detection_metrics,
@@ -17,7 +18,6 @@ from dalek_assets.reconstruction.detection_metrics import (
     plot_area_sweep,
 )
 from dalek_assets.reconstruction.sort import iou_matrix
-from dalek_assets.synthetic.mot import write_mot
 
 
 def gt_df(rows) -> pd.DataFrame:

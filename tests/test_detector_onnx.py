@@ -14,6 +14,7 @@ import pytest
 from onnx import TensorProto, helper, numpy_helper
 
 import dalek_assets.reconstruction.detect_segment as detect_segment_module
+from dalek_assets.mot import read_mot
 from dalek_assets.reconstruction.detect_segment import (
     DETECTION_COLUMNS,
     TreelineMask,
@@ -28,7 +29,6 @@ from dalek_assets.reconstruction.detector import (
     parse_names,
     parse_stride,
 )
-from dalek_assets.synthetic.mot import read_mot
 from dalek_assets.synthetic.writer import SegmentWriter
 
 NAMES = "{0: 'airplane', 1: 'bird'}"

@@ -1,4 +1,4 @@
-"""MOTChallenge text I/O (dalek_assets.synthetic.mot): round trips, tolerance, clear errors."""
+"""MOTChallenge text I/O (dalek_assets.mot): round trips, tolerance, clear errors."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from dalek_assets.synthetic.mot import (
+from dalek_assets.mot import (
     CLASS_IDS,
     DET_COLUMNS,
     GT_COLUMNS,

@@ -14,9 +14,9 @@ import pytest
 from dalek_assets.calibration.geodesy import site_frame
 from dalek_assets.ingest.probe import iter_frames
 from dalek_assets.ingest.schedule import expected_windows, sunshade_closed_windows
+from dalek_assets.mot import read_mot
 from dalek_assets.site import load_site
 from dalek_assets.synthetic.archive import CameraSky, flights_of_day, simulate_archive
-from dalek_assets.synthetic.mot import read_mot
 from dalek_assets.synthetic.orientation import true_camera_model
 from dalek_assets.synthetic.presets import PRESETS, FaultRates, SceneParams
 from dalek_assets.synthetic.render import (

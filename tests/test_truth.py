@@ -15,9 +15,9 @@ import pytest
 
 from dalek_assets.calibration.camera import CameraModel
 from dalek_assets.calibration.rotation import rotation_angle_deg, world_to_camera_rotation
+from dalek_assets.mot import CLASS_IDS, read_mot, write_mot
 from dalek_assets.site import load_site
 from dalek_assets.synthetic.archive import MANIFEST_FILE, simulate_archive
-from dalek_assets.synthetic.mot import CLASS_IDS, read_mot, write_mot
 from dalek_assets.synthetic.orientation import (
     segment_time_error,
     true_camera_model,

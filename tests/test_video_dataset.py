@@ -11,7 +11,7 @@ import pandas as pd
 import pytest
 from scipy import stats
 
-from dalek_assets.synthetic.mot import read_mot
+from dalek_assets.mot import read_mot
 from dalek_assets.synthetic.video_dataset import (
     FPS,
     N_FRAMES,

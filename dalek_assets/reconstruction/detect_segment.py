@@ -28,9 +28,9 @@ import numpy as np
 import pandas as pd
 
 from dalek_assets.ingest.probe import iter_frames
+from dalek_assets.mot import write_mot
 from dalek_assets.reconstruction.detector import OnnxDetector
 from dalek_assets.reconstruction.ffc import FFCDetector, detect_ffc, drop_ffc_detections
-from dalek_assets.synthetic.mot import write_mot
 
 __all__ = [
     "DEFAULT_MODEL_PATH",

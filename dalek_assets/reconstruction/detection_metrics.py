@@ -206,7 +206,7 @@ def detection_metrics(
     """TP/FP/FN/TN, precision, recall, accuracy, F1 of detections against truth (module doc).
 
     ``gt``/``det``: MOTChallenge DataFrames (``frame, x, y, w, h``; ``conf == 0`` in ``gt``
-    marks an ignored box), e.g. from :func:`~dalek_assets.synthetic.mot.read_mot`.
+    marks an ignored box), e.g. from :func:`~dalek_assets.mot.read_mot`.
     """
     return _score(_prepare(gt, det, iou), iou, min_area, n_frames)
 
@@ -260,7 +260,7 @@ def plot_area_sweep(
 
 def eval_detection_main(gt: Path, pred: Path, iou: float, min_area: float, as_json: bool) -> str:
     """``dalek eval detection GT PRED --iou 0.01 [--min-area A] [--json]``: the text to print."""
-    from dalek_assets.synthetic.mot import read_mot
+    from dalek_assets.mot import read_mot
 
     truth = read_mot(gt)
     dets = read_mot(pred, kind="det")

@@ -53,8 +53,8 @@ import pandas as pd
 from scipy.signal import lfilter
 
 from dalek_assets.calibration.camera import CameraModel
+from dalek_assets.mot import CLASS_IDS
 from dalek_assets.site import SiteConfig
-from dalek_assets.synthetic.mot import CLASS_IDS
 from dalek_assets.synthetic.presets import SceneParams
 
 __all__ = [

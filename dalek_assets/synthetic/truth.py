@@ -65,8 +65,8 @@ import pandas as pd
 
 from dalek_assets.calibration.camera import CameraModel
 from dalek_assets.calibration.rotation import rotation_angle_deg
+from dalek_assets.mot import CLASS_IDS, CLASS_NAMES
 from dalek_assets.site import SiteConfig
-from dalek_assets.synthetic.mot import CLASS_IDS, CLASS_NAMES
 from dalek_assets.synthetic.orientation import true_camera_model, true_orientation
 from dalek_assets.synthetic.presets import Preset
 from dalek_assets.synthetic.render import AircraftTrack, TruthChunk

@@ -66,9 +66,9 @@ import numpy as np
 import pandas as pd
 
 from dalek_assets.calibration.camera import CameraModel
+from dalek_assets.mot import CLASS_IDS, write_mot
 from dalek_assets.site import SiteConfig, load_site
 from dalek_assets.synthetic.blobs import draw_blobs, sigma_for_size
-from dalek_assets.synthetic.mot import CLASS_IDS, write_mot
 from dalek_assets.synthetic.writer import SegmentWriter
 
 __all__ = [
