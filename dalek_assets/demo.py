@@ -20,6 +20,7 @@ from dalek_assets.cli import format_table
 from dalek_assets.defs.detection_assets import DetectorResource
 from dalek_assets.defs.partitions import camera_day_key, camera_day_partitions
 from dalek_assets.defs.resources import ArchiveResource, SiteResource, WarehouseResource
+from dalek_assets.defs.tracking_assets import TrackerResource
 from dalek_assets.paths import project_root
 from dalek_assets.synthetic.archive import simulate_archive
 from dalek_assets.warehouse.store import Warehouse
@@ -57,6 +58,7 @@ def run_demo(seed: int, archive: Path, warehouse: Path) -> int:
         "archive": ArchiveResource(root=str(archive)),
         "warehouse": WarehouseResource(root=str(warehouse)),
         "detector": DetectorResource(),
+        "tracker": TrackerResource(),
     }
     assets = list(defs.assets)
     camera_day = dg.AssetSelection.assets(
@@ -83,6 +85,9 @@ def run_demo(seed: int, archive: Path, warehouse: Path) -> int:
         "select camera, day, count(*) filter (where not masked) as detections, "
         "count(*) filter (where masked) as masked, round(avg(score), 3) as mean_score "
         "from detections group by all order by all",
+        "select camera, day, count(*) as trajectories, round(avg(points), 1) as mean_points, "
+        "round(avg(mean_speed_deg_s), 3) as mean_speed_deg_s from trajectories "
+        "group by all order by all",
     ):
         print(sql)
         print(format_table(*wh.query(sql)))

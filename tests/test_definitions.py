@@ -13,10 +13,13 @@ from dalek_assets.defs.partitions import camera_day_partitions, split_camera_day
 def test_definitions_load_with_the_ingest_graph():
     repo = defs.get_repository_def()
     keys = {k.to_user_string() for k in repo.asset_graph.get_all_asset_keys()}
-    assert {"video_segments", "recording_efficiency"} <= keys
+    assert {"video_segments", "recording_efficiency", "detections", "detection_segments",
+            "tracks", "trajectories"} <= keys
     graph = repo.asset_graph
     upstream = graph.get(dg.AssetKey("recording_efficiency")).parent_keys
     assert dg.AssetKey("video_segments") in upstream
+    assert dg.AssetKey("detections") in graph.get(dg.AssetKey("tracks")).parent_keys
+    assert dg.AssetKey("tracks") in graph.get(dg.AssetKey("trajectories")).parent_keys
 
 
 def test_partitions_are_camera_by_local_day():

@@ -8,6 +8,7 @@ import pytest
 from dalek_assets.defs.detection_assets import DetectorResource, detections
 from dalek_assets.defs.ingest_assets import video_segments
 from dalek_assets.defs.resources import ArchiveResource, SiteResource, WarehouseResource
+from dalek_assets.defs.tracking_assets import TrackerResource, tracks, trajectories
 from dalek_assets.warehouse.store import Warehouse
 from tests.conftest import DAY
 from tests.test_detector_onnx import constant_model
@@ -25,9 +26,11 @@ def test_detections_of_a_camera_day(faulty_archive, tmp_path):
                                                "names": "{0: 'airplane', 1: 'bird'}"}))
     resources = {"site": SiteResource(), "archive": ArchiveResource(root=str(faulty_archive)),
                  "warehouse": WarehouseResource(root=str(tmp_path / "wh")),
-                 "detector": DetectorResource(model_path=str(model))}
+                 "detector": DetectorResource(model_path=str(model)),
+                 "tracker": TrackerResource()}
     with dg.instance_for_test(temp_dir=str(tmp_path)) as instance:
-        result = dg.materialize([video_segments, detections], partition_key=f"1|{DAY}",
+        result = dg.materialize([video_segments, detections, tracks, trajectories],
+                                partition_key=f"1|{DAY}",
                                 instance=instance, resources=resources)
         assert result.success
         mat = instance.get_latest_materialization_event(
@@ -45,3 +48,17 @@ def test_detections_of_a_camera_day(faulty_archive, tmp_path):
     assert seg == [(3, 60, 0)]  # only the 3 ok segments are read; bad files are not touched
     _, ts = wh.query("select min(timestamp), max(timestamp) from detections")
     assert (ts[0][1] - ts[0][0]).total_seconds() > 600  # 3 segments 5 min apart
+
+    # Tracks: the sky box is tracked in each segment; the segments are 5 minutes apart (more
+    # than max_age frames), so each one starts a new track; masked detections are not tracked.
+    _, trk = wh.query("select count(distinct track_id), count(*), count(distinct detection_id) "
+                      "from tracks")
+    assert trk == [(3, 60, 60)]
+    _, joined = wh.query("select count(*) from tracks t join detections d using (detection_id) "
+                         "where d.masked or d.class_name <> 'airplane'")
+    assert joined == [(0,)]
+    _, traj = wh.query("select points, path_length_px, duration_s, mean_area_px2 "
+                       "from trajectories order by track_id")
+    assert [r[0] for r in traj] == [20, 20, 20]
+    assert all(r[1] == pytest.approx(0.0, abs=1e-3) and r[2] == pytest.approx(1.9) for r in traj)
+    assert traj[0][3] == pytest.approx(24.0, rel=1e-3)

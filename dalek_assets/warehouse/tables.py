@@ -98,12 +98,49 @@ DETECTION_SEGMENTS = pa.schema(
     ]
 )
 
+TRACKS = pa.schema(
+    [
+        pa.field("track_id", pa.int64()),
+        pa.field("frame", pa.int64()),
+        pa.field("segment", pa.string()),
+        pa.field("frame_index", pa.int32()),
+        pa.field("timestamp", UTC_TS),
+        pa.field("x1", pa.float32()),
+        pa.field("y1", pa.float32()),
+        pa.field("x2", pa.float32()),
+        pa.field("y2", pa.float32()),
+        pa.field("detection_id", pa.int64()),
+        pa.field("source", pa.string()),
+    ]
+)
+
+TRAJECTORIES = pa.schema(
+    [
+        pa.field("track_id", pa.int64()),
+        pa.field("points", pa.int32()),
+        pa.field("start_utc", UTC_TS),
+        pa.field("end_utc", UTC_TS),
+        pa.field("duration_s", pa.float64()),
+        pa.field("path_length_px", pa.float64()),
+        pa.field("start_end_px", pa.float64()),
+        pa.field("mean_speed_px_s", pa.float64()),
+        pa.field("path_length_deg", pa.float64()),
+        pa.field("start_end_deg", pa.float64()),
+        pa.field("mean_speed_deg_s", pa.float64()),
+        pa.field("mean_area_px2", pa.float64()),
+        pa.field("mean_area_deg2", pa.float64()),
+        pa.field("source", pa.string()),
+    ]
+)
+
 #: table name -> (partition key fields, data fields)
 TABLES: dict[str, tuple[list[pa.Field], pa.Schema]] = {
     "video_segments": (CAMERA_DAY_KEYS, VIDEO_SEGMENTS),
     "recording_efficiency": (CAMERA_DAY_KEYS, RECORDING_EFFICIENCY),
     "detections": (CAMERA_DAY_KEYS, DETECTIONS),
     "detection_segments": (CAMERA_DAY_KEYS, DETECTION_SEGMENTS),
+    "tracks": (CAMERA_DAY_KEYS, TRACKS),
+    "trajectories": (CAMERA_DAY_KEYS, TRAJECTORIES),
 }
 
 
