@@ -54,12 +54,15 @@ def detections(context: dg.AssetExecutionContext, site: SiteResource, archive: A
     model = detector.load()
     cameras = site_cameras(cfg)
     det_results, seg_results, figures = [], [], []
+    stats = {"frames_read": 0, "ffc_frames": 0, "decode_errors": 0}
     for key in context.partition_keys:
         camera, day = split_camera_day(key)
         partition = {"camera": camera, "day": day}
         segments = wh.read_partition("video_segments", partition)
         det, summary = detect_camera_day(segments, archive.path, model, cameras[camera].mask,
                                          camera, day, detector.path().name)
+        for k in stats:
+            stats[k] += int(summary[k].sum())
         for row in summary[summary["error"] != ""].itertuples():
             context.log.warning(f"camera {camera} {day}: {row.segment}: {row.error}")
         det_results.append(wh.write_partition("detections", det, partition, lin))
@@ -67,9 +70,6 @@ def detections(context: dg.AssetExecutionContext, site: SiteResource, archive: A
         figures.append(markdown_image(
             detection_figure(det, cfg.timezone, title=f"camera {camera}, {day}"),
             f"detections camera {camera} {day}"))
-    stats = {"frames_read": int(summary["frames_read"].sum()),
-             "ffc_frames": int(summary["ffc_frames"].sum()),
-             "decode_errors": int(summary["decode_errors"].sum())}
     det_mr = materialize_result(det_results, lin.code_version,
                                 plots=dg.MetadataValue.md("\n\n".join(figures)), **stats)
     seg_mr = materialize_result(seg_results, lin.code_version, **stats)
