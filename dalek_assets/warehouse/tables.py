@@ -56,16 +56,16 @@ RECORDING_EFFICIENCY = pa.schema(
     ]
 )
 
+#: A box in pixels (x1, y1) top-left, (x2, y2) bottom-right, shared by detections and tracks.
+BOX = [pa.field(name, pa.float32()) for name in ("x1", "y1", "x2", "y2")]
+
 DETECTIONS = pa.schema(
     [
         pa.field("detection_id", pa.int64()),
         pa.field("segment", pa.string()),
         pa.field("frame_index", pa.int32()),
         pa.field("timestamp", UTC_TS),
-        pa.field("x1", pa.float32()),
-        pa.field("y1", pa.float32()),
-        pa.field("x2", pa.float32()),
-        pa.field("y2", pa.float32()),
+        *BOX,
         pa.field("cx", pa.float32()),
         pa.field("cy", pa.float32()),
         pa.field("w", pa.float32()),
@@ -105,10 +105,7 @@ TRACKS = pa.schema(
         pa.field("segment", pa.string()),
         pa.field("frame_index", pa.int32()),
         pa.field("timestamp", UTC_TS),
-        pa.field("x1", pa.float32()),
-        pa.field("y1", pa.float32()),
-        pa.field("x2", pa.float32()),
-        pa.field("y2", pa.float32()),
+        *BOX,
         pa.field("detection_id", pa.int64()),
         pa.field("source", pa.string()),
     ]
