@@ -5,10 +5,13 @@ IDF1, MOTP), plus the reconstruction counts of ``tab:yolo_sort_synthetic``.
 
 Detections: the visible ground-truth boxes, each one missed with probability ``--miss-rate``
 and its centre jittered by ``--jitter`` px (seeded): an idealised detector with YOLOv5's
-intermittent misses, which is what scale_factor is there to bridge. The YOLOv5 + SORT end-to-end
-version needs the detection stage (issue 4).
+intermittent misses, which is what scale_factor is there to bridge. With ``--detector [MODEL]``
+the detections are the ONNX detector's on each clip's video instead (default: the packaged
+model; treeline-masked detections dropped, as in the pipeline): YOLO + SORT end to end, the
+paper's table ``tab:yolo_sort_synthetic`` (the sweeps are then skipped).
 
     python benchmarks/sort_synthetic.py [--clips 60] [--seed 0] [--out benchmarks/out]
+    python benchmarks/sort_synthetic.py --clips 60 --detector
 
 Physical limit quoted: tracking cost per frame vs the 10 fps real time of one camera.
 """
@@ -50,14 +53,40 @@ def detections_from_truth(gt: pd.DataFrame, miss_rate: float, jitter: float,
                          "w": d["w"].to_numpy(), "h": d["h"].to_numpy(), "conf": 1.0})
 
 
-def load_clips(root: Path, miss_rate: float, jitter: float, seed: int):
+def load_clips(root: Path, miss_rate: float, jitter: float, seed: int, detector=None):
+    """(type, gt, detections) per clip: idealised detections, or ``detector``'s on the video."""
+    mask = None
+    if detector is not None:
+        import json
+
+        from dalek_assets.calibration.camera import site_cameras
+        from dalek_assets.site import load_site
+
+        cam = json.loads((root / "dataset.json").read_text())["camera"]["id"]
+        mask = site_cameras(load_site())[cam].mask
     clips = []
     for t in TYPES:
         for k, clip in enumerate(sorted((root / t).glob("clip_*"))):
             gt = read_mot(clip / "gt" / "gt.txt", kind="gt")
-            rng = np.random.default_rng([seed, TYPES.index(t), k])
-            clips.append((t, gt, detections_from_truth(gt, miss_rate, jitter, rng)))
+            if detector is None:
+                rng = np.random.default_rng([seed, TYPES.index(t), k])
+                det = detections_from_truth(gt, miss_rate, jitter, rng)
+            else:
+                det = detector_detections(clip / "video.mp4", detector, mask)
+            clips.append((t, gt, det))
     return clips
+
+
+def detector_detections(video: Path, detector, mask) -> pd.DataFrame:
+    """The detector's unmasked detections of one clip as MOTChallenge rows (1-based frames)."""
+    from dalek_assets.reconstruction.detect_segment import detect_segment
+
+    df, _ = detect_segment(video, detector, mask=mask)
+    df = df[~df["masked"].to_numpy(bool)]
+    return pd.DataFrame({"frame": df["frame_index"].to_numpy() + 1, "id": -1,
+                         "x": df["x1"].to_numpy(), "y": df["y1"].to_numpy(),
+                         "w": df["w"].to_numpy(), "h": df["h"].to_numpy(),
+                         "conf": df["score"].to_numpy()})
 
 
 def evaluate(clips, params: SortParams):
@@ -95,6 +124,8 @@ def main() -> None:
     ap.add_argument("--miss-rate", type=float, default=0.1)
     ap.add_argument("--jitter", type=float, default=0.3)
     ap.add_argument("--out", type=Path, default=Path("benchmarks/out"))
+    ap.add_argument("--detector", nargs="?", const="packaged", default=None, metavar="MODEL",
+                    help="detect with an ONNX model (default: the packaged one): YOLO + SORT")
     args = ap.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
 
@@ -103,10 +134,20 @@ def main() -> None:
         t0 = time.perf_counter()
         generate_video_dataset(data, n_clips=args.clips, seed=args.seed)
         print(f"generated {data} in {time.perf_counter() - t0:.0f} s")
-    clips = load_clips(data, args.miss_rate, args.jitter, args.seed)
+    detector = None
+    if args.detector is not None:
+        from dalek_assets.reconstruction.detect_segment import default_model_path
+        from dalek_assets.reconstruction.detector import OnnxDetector
+
+        model = default_model_path() if args.detector == "packaged" else Path(args.detector)
+        detector = OnnxDetector(model)
+    t0 = time.perf_counter()
+    clips = load_clips(data, args.miss_rate, args.jitter, args.seed, detector)
     n_traj = sum(g["id"].nunique() for _, g, _ in clips)
-    print(f"{len(clips)} clips, {n_traj} true trajectories; detections = visible truth, "
-          f"miss rate {args.miss_rate}, jitter {args.jitter} px\n")
+    source = (f"the detector {args.detector} on each video ({time.perf_counter() - t0:.0f} s)"
+              if detector is not None else
+              f"visible truth, miss rate {args.miss_rate}, jitter {args.jitter} px")
+    print(f"{len(clips)} clips, {n_traj} true trajectories; detections = {source}\n")
 
     table, counts, fps = evaluate(clips, SortParams())
     print("SORT, paper parameters (max_age 100, min_hits 3, IoU 0.3, scale 4), match IoU 0.5")
@@ -117,6 +158,8 @@ def main() -> None:
     rates = {k: v.rates() for k, v in counts.items()}
     print(fmt_table(rates, list(rates["all"])))
     print(f"\ntracking + scoring: {fps:.0f} frames/s (real time for one camera: 10 frames/s)\n")
+    if detector is not None:
+        return
 
     iou_rows = []
     for thr in IOU_SWEEP:

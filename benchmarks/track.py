@@ -4,7 +4,7 @@ Scene: 20 objects moving at constant apparent velocity with 10 % missed detectio
 (one 5-minute segment at 10 fps). The physical limit quoted is the cost of the IoU matrix and
 the assignment alone (what any SORT must do per frame), measured on the same frames.
 
-    python benchmarks/track.py [--frames 3000] [--objects 20]
+    python benchmarks/track.py [--frames 3000] [--objects 20] [--repeat 3]
 """
 
 from __future__ import annotations
@@ -44,12 +44,16 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--frames", type=int, default=3000)
     ap.add_argument("--objects", type=int, default=20)
+    ap.add_argument("--repeat", type=int, default=3, help="interleaved rounds, best kept")
     args = ap.parse_args()
     frames = scene(args.frames, args.objects)
     params = SortParams()  # the paper's: max_age 100, min_hits 3, IoU 0.3, scale 4
 
-    t_fast = min(timed(Sort(params), frames) for _ in range(3))
-    t_ref = timed(ReferenceSort(params), frames)
+    # Interleaved repeats, best of each: the two see the same machine load.
+    t_fast = t_ref = float("inf")
+    for _ in range(args.repeat):
+        t_ref = min(t_ref, timed(ReferenceSort(params), frames))
+        t_fast = min(t_fast, min(timed(Sort(params), frames) for _ in range(3)))
     t0 = time.perf_counter()
     prev = frames[0]
     for dets in frames[1:]:

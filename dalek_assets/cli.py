@@ -138,10 +138,14 @@ def cmd_eval_tracking(args) -> int:
 def cmd_dataset(args) -> int:
     if args.kind == "labeled-frames":
         from dalek_assets.synthetic.archive import simulate_archive
+        from dalek_assets.synthetic.labeling import label_archive
 
         manifest = simulate_archive(Path(args.out), "labeled", seed=args.seed, site=args.site)
         print(manifest.summary())
-        print(f"ground truth (MOTChallenge, per segment): {Path(args.out) / 'truth'}")
+        lab = label_archive(args.out)
+        print(f"ground truth (MOTChallenge, per segment): {Path(args.out) / 'truth'}; "
+              f"{lab['labeled']} of {lab['boxes']} boxes labeled (conf = 1) by the labeler's "
+              f"rule, decoded noise {lab['noise_dn_median']} DN (truth/labeling.json)")
     elif args.kind == "synthetic-videos":
         from dalek_assets.synthetic.video_dataset import video_dataset_main
 
@@ -165,7 +169,7 @@ def cmd_eval_detection(args) -> int:
     from dalek_assets.reconstruction.detection_metrics import eval_detection_main
 
     print(eval_detection_main(Path(args.gt), Path(args.pred), args.iou, args.min_area,
-                              args.json))
+                              args.json, Path(args.sweep) if args.sweep else None))
     return 0
 
 
@@ -211,10 +215,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scale-factor", type=float, default=4.0)
     p.set_defaults(func=cmd_track)
 
-    p = sub.add_parser("detect", help="run the detector over a video segment")
-    p.add_argument("video")
+    p = sub.add_parser("detect", help="run the detector over a video segment or an archive")
+    p.add_argument("video", help="a segment, or an archive folder (every segment under it)")
     p.add_argument("--model", default=None, help="YOLOv5-layout ONNX model (default: packaged)")
-    p.add_argument("--out", required=True, help="MOTChallenge detections file to write")
+    p.add_argument("--out", required=True, help="MOTChallenge detections file to write (a "
+                   "folder for an archive: <relative path>.txt per segment)")
     p.set_defaults(func=cmd_detect)
 
     p = sub.add_parser("eval", help="score detections or tracks against ground truth")
@@ -224,6 +229,8 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("pred")
     d.add_argument("--iou", type=float, default=0.01, help="IoU for a match (paper: 0.01)")
     d.add_argument("--min-area", type=float, default=0.0, help="minimum box area, px^2")
+    d.add_argument("--sweep", default=None, metavar="PNG",
+                   help="also sweep the minimum box area 0-100 px^2: table + plot to PNG")
     d.add_argument("--json", action="store_true")
     d.set_defaults(func=cmd_eval_detection)
     t = ev.add_parser("tracking", help="CLEAR MOT and identity metrics")

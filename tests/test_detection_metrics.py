@@ -185,3 +185,30 @@ def test_eval_detection_main(tmp_path):
     assert out["precision"] == 1.0 and out["recall"] == 0.5
     text = eval_detection_main(tmp_path / "gt.txt", tmp_path / "det.txt", 0.01, 90.0, False)
     assert "min area 90" in text and "recall" in text
+
+
+def test_unlabeled_classes_are_not_targets():
+    # A detection on a cloud: a false positive against a labeler's truth (clouds are not
+    # labeled), unless the caller scores every class.
+    gt = gt_df([(1, 0, 0, 10, 10), (1, 50, 50, 90, 80)])
+    gt["class"] = [1, 4]  # airplane, cloud
+    det = det_df([(1, 1, 1, 10, 10), (1, 55, 55, 85, 75)])
+    s = detection_metrics(gt, det)
+    assert (s.tp, s.fp, s.fn, s.n_gt) == (1, 1, 0, 1)
+    s = detection_metrics(gt, det, unlabeled_classes=())
+    assert (s.tp, s.fp, s.fn, s.n_gt) == (2, 0, 0, 2)
+
+
+def test_eval_detection_main_sweep_table_and_plot(tmp_path):
+    gt = gt_df([(1, 0, 0, 10, 10), (2, 50, 50, 52, 52)])
+    gt["class"], gt["visibility"] = 1, 1.0
+    write_mot(tmp_path / "gt.txt", gt, kind="gt")
+    write_mot(tmp_path / "det.txt", det_df([(1, 1, 1, 10, 10)]), kind="det")
+    out = json.loads(eval_detection_main(tmp_path / "gt.txt", tmp_path / "det.txt", 0.01, 0.0,
+                                         True, sweep=tmp_path / "sweep.png"))
+    assert [r["min_area"] for r in out["area_sweep"]] == list(range(0, 101, 10))
+    assert out["area_sweep"][0]["recall"] == 0.5 and out["area_sweep"][1]["recall"] == 1.0
+    assert (tmp_path / "sweep.png").read_bytes()[:4] == b"\x89PNG"
+    text = eval_detection_main(tmp_path / "gt.txt", tmp_path / "det.txt", 0.01, 0.0, False,
+                               sweep=tmp_path / "s2.png")
+    assert "minimum-area sweep" in text and text.count("\n") > 20

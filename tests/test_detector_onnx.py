@@ -335,21 +335,22 @@ def test_detect_segment_ffc_and_mask(tmp_path):
     ffc_rows = df[df["frame_index"].between(10, 14)]
     assert len(ffc_rows) == 10 and ffc_rows["ffc"].all()
     assert not df[~df["frame_index"].between(10, 14)]["ffc"].any()
-    assert not ((df["x1"] == 600.0) & df["frame_index"].between(10, 14)).any()
-    tree = df[df["y1"] == 490.0]
+    # The table is in the pixel-centre convention: the model's (pixel-edge) boxes minus 0.5.
+    assert not ((df["x1"] == 599.5) & df["frame_index"].between(10, 14)).any()
+    tree = df[df["y1"] == 489.5]
     assert tree["masked"].all() and len(tree) == 25
-    assert not df[df["y1"] != 490.0]["masked"].any()
+    assert not df[df["y1"] != 489.5]["masked"].any()
     first = df[df["frame_index"] == 0].sort_values("score", ascending=False).iloc[0]
-    assert (first.x1, first.y1, first.x2, first.y2) == SEG_BOXES["free"]
-    assert (first.cx, first.cy, first.w, first.h) == (105.0, 104.0, 10.0, 8.0)
+    assert (first.x1, first.y1, first.x2, first.y2) == tuple(c - 0.5 for c in SEG_BOXES["free"])
+    assert (first.cx, first.cy, first.w, first.h) == (104.5, 103.5, 10.0, 8.0)
     assert first.area == 80.0 and first.aspect == 1.25 and first.class_name == "airplane"
     # MOTChallenge detections: 1-based frames, treeline rows left out by default.
     out = write_mot_detections(df, tmp_path / "det.txt")
     mot = read_mot(out, kind="det")
     assert len(mot) == 45 and mot["frame"].min() == 1 and mot["frame"].max() == 25
     assert (mot["id"] == -1).all()
-    row = mot[(mot["frame"] == 1) & (mot["x"] == 100.0)].iloc[0]
-    assert (row.y, row.w, row.h) == (100.0, 10.0, 8.0) and row.conf == pytest.approx(0.81)
+    row = mot[(mot["frame"] == 1) & (mot["x"] == 99.5)].iloc[0]
+    assert (row.y, row.w, row.h) == (99.5, 10.0, 8.0) and row.conf == pytest.approx(0.81)
     assert out.read_text().splitlines()[0].endswith(",-1,-1,-1")
     assert len(read_mot(write_mot_detections(df, tmp_path / "all.txt", include_masked=True),
                         kind="det")) == 70

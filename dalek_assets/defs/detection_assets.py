@@ -20,7 +20,7 @@ class DetectorResource(dg.ConfigurableResource):
     """The detector: any YOLOv5/YOLOv8-layout ONNX file (empty = the packaged model)."""
 
     model_path: str = ""
-    conf_threshold: float = 0.25
+    conf_threshold: float | None = None  # None: the model's own (metadata), else YOLOv5's 0.25
     iou_threshold: float = 0.45
     batch_size: int = 4
 

@@ -15,7 +15,10 @@ does not grow with the segment's length, and per batch:
   with a summed-area table of the mask; they stay in the table (the asset stores them,
   downstream stages ignore them).
 
-Boxes are in the detector's pixel-edge convention (column c spans [c, c+1)).
+Boxes: YOLO works in pixel edges (column c spans [c, c+1)); the table is in the project's
+pixel-centre convention (OpenCV's and :class:`~dalek_assets.calibration.camera.CameraModel`'s:
+column c spans [c - 0.5, c + 0.5)), so detections, the simulator's truth and projected ADS-B
+positions compare directly: every coordinate is the detector's minus 0.5.
 """
 
 from __future__ import annotations
@@ -43,6 +46,7 @@ __all__ = [
 ]
 
 DEFAULT_MODEL_PATH = Path(__file__).resolve().parents[1] / "resources" / "models" / "detector.onnx"
+PIXEL_CENTRE_SHIFT = 0.5
 DETECTION_COLUMNS = (
     "frame_index", "x1", "y1", "x2", "y2", "cx", "cy", "w", "h", "area", "aspect", "score",
     "class_id", "class_name", "masked", "ffc",
@@ -198,12 +202,13 @@ def _table(parts, names: dict[int, str], tmask: TreelineMask | None) -> pd.DataF
     frame_index = np.concatenate([p[0] for p in parts])
     det = np.concatenate([p[1] for p in parts])
     ffc = np.concatenate([p[2] for p in parts])
-    x1, y1, x2, y2 = det[:, 0], det[:, 1], det[:, 2], det[:, 3]
+    masked = tmask.overlaps(det[:, :4]) if tmask is not None else np.zeros(len(det), bool)
+    # The detector's pixel-edge boxes -> the project's pixel-centre convention (module doc).
+    x1, y1, x2, y2 = (det[:, k] - PIXEL_CENTRE_SHIFT for k in range(4))
     w, h = x2 - x1, y2 - y1
     cls = det[:, 5].astype(np.int64)
     with np.errstate(divide="ignore", invalid="ignore"):
         aspect = np.where(h > 0, w / np.where(h > 0, h, 1.0), np.nan)
-    masked = tmask.overlaps(det[:, :4]) if tmask is not None else np.zeros(len(det), bool)
     ids, inverse = np.unique(cls, return_inverse=True)
     class_name = np.array([names.get(int(c), f"class_{int(c)}") for c in ids], object)[inverse]
     return pd.DataFrame({
@@ -259,12 +264,20 @@ def _camera_mask(video: Path) -> tuple[np.ndarray | None, int | None]:
 def detect_main(video: Path, model: Path | None, out: Path) -> str:
     """``dalek detect VIDEO [--model M] --out det.txt``: detect every frame, write MOTChallenge
     detections, return a summary. The treeline mask is the site camera's when the file name
-    follows the archive layout (masked detections are then not written)."""
+    follows the archive layout (masked detections are then not written). ``VIDEO`` may be an
+    archive folder: every segment under it (files named by the archive layout) goes to
+    ``out/<relative path>.txt``; a segment that cannot be read is reported, not fatal."""
     video, out = Path(video), Path(out)
     model_path = Path(model) if model is not None else default_model_path()
     if not model_path.is_file():
         raise FileNotFoundError(f"detector model {model_path} does not exist")
     detector = OnnxDetector(model_path)
+    if video.is_dir():
+        return _detect_archive(video, detector, out)
+    return _detect_one(video, detector, out)
+
+
+def _detect_one(video: Path, detector: OnnxDetector, out: Path) -> str:
     mask, camera = _camera_mask(video)
     df, s = detect_segment(video, detector, mask=mask)
     write_mot_detections(df, out)
@@ -281,4 +294,44 @@ def detect_main(video: Path, model: Path | None, out: Path) -> str:
         lines.append(
             f"  decode error: stopped after {s['frames_read']} of {s['frames_expected']} frames"
         )
+    return "\n".join(lines)
+
+
+def _detect_archive(root: Path, detector: OnnxDetector, out: Path) -> str:
+    from dalek_assets.ingest.archive import parse_segment_name
+    from dalek_assets.site import load_site
+
+    pattern = load_site().archive.pattern
+    videos = []
+    for p in sorted(root.rglob("*")):
+        if p.is_file() and not p.name.startswith("."):
+            try:
+                parse_segment_name(p.relative_to(root), pattern)
+            except ValueError:
+                continue
+            videos.append(p)
+    if not videos:
+        raise ValueError(f"no segments named by the archive layout ({pattern}) under {root}")
+    t0 = time.perf_counter()
+    frames = dets = 0
+    failed = []
+    for p in videos:
+        rel = p.relative_to(root)
+        mask, _ = _camera_mask(p)
+        try:
+            df, s = detect_segment(p, detector, mask=mask)
+        except ValueError as exc:
+            failed.append(f"  {rel}: {exc}")
+            continue
+        write_mot_detections(df, out / rel.with_suffix(".txt"))
+        frames += s["frames_read"]
+        dets += s["detections"] - s["masked_detections"]
+        if s["decode_errors"]:
+            failed.append(f"  {rel}: decode error after {s['frames_read']} frames (the "
+                          "detections up to there are written)")
+    seconds = time.perf_counter() - t0
+    lines = [f"{root}: {len(videos)} segments, {frames} frames in {seconds:.0f} s "
+             f"({frames / max(seconds, 1e-9):.0f} frames/s), {dets} detections -> {out}"]
+    if failed:
+        lines += [f"{len(failed)} segment(s) not fully read:", *failed]
     return "\n".join(lines)

@@ -25,9 +25,15 @@ Conventions where the paper leaves a choice:
   ignored box with IoU >= ``iou`` is neither TP nor FP (``ignored``). Ignored boxes are kept
   whatever their area, so a detection of a real but hidden object never turns into a FP.
   Scored truth is matched first.
-* Boxes are MOTChallenge ``x, y, w, h`` (top-left corner). The simulator's truth puts pixel
-  centres at integer coordinates, the detector's boxes pixel edges (0.5 px apart): immaterial at
-  IoU 0.01.
+* Truth rows of a class no labeler boxes (``unlabeled_classes``, by default flock hulls, clouds
+  and the Moon, :data:`UNLABELED_CLASSES`; MOT class ids of :mod:`~dalek_assets.mot`) are removed
+  before scoring: a detection on a cloud is a false positive, as against a human's labels (see
+  :mod:`~dalek_assets.synthetic.labeling`, which sets the simulator truth's ``conf``).
+* Boxes are MOTChallenge ``x, y, w, h`` (top-left corner), truth and detections both in the
+  project's pixel-centre convention.
+* A folder of ground truth (``**/<stem>.gt.txt``, e.g. a simulated archive's ``truth/``) is
+  scored against a folder of detections at the same relative paths (``<stem>.txt``, what
+  ``dalek detect ARCHIVE --out DIR`` writes) as one dataset: every video's frames are kept apart.
 """
 
 from __future__ import annotations
@@ -44,14 +50,18 @@ import pandas as pd
 from scipy.optimize import linear_sum_assignment
 
 __all__ = [
+    "UNLABELED_CLASSES",
     "DetectionScores",
     "area_sweep",
     "detection_metrics",
     "eval_detection_main",
     "plot_area_sweep",
+    "read_pairs",
 ]
 
 PAPER_IOU = 0.01
+UNLABELED_CLASSES = ("flock", "cloud", "moon")
+GT_SUFFIX, DET_SUFFIX = ".gt.txt", ".txt"
 SWEEP_AREAS = range(0, 101, 10)
 _METRICS = ("accuracy", "f1", "precision", "recall")
 
@@ -106,7 +116,18 @@ def _boxes(df: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
     return df["frame"].to_numpy(np.int64), np.stack([x, y, x + w, y + h], axis=1)
 
 
-def _prepare(gt: pd.DataFrame, det: pd.DataFrame, iou: float) -> _Prepared:
+def _labeled(gt: pd.DataFrame, unlabeled_classes) -> pd.DataFrame:
+    from dalek_assets.mot import CLASS_IDS
+
+    if not unlabeled_classes or "class" not in gt.columns:
+        return gt
+    ids = [CLASS_IDS[c] if isinstance(c, str) else int(c) for c in unlabeled_classes]
+    return gt[~gt["class"].isin(ids)]
+
+
+def _prepare(gt: pd.DataFrame, det: pd.DataFrame, iou: float,
+             unlabeled_classes=UNLABELED_CLASSES) -> _Prepared:
+    gt = _labeled(gt, unlabeled_classes)
     gf, gb = _boxes(gt)
     df_, db = _boxes(det)
     ignore = (gt["conf"].to_numpy(np.float64) == 0) if "conf" in gt.columns else np.zeros(len(gt))
@@ -202,13 +223,14 @@ def detection_metrics(
     iou: float = PAPER_IOU,
     min_area: float = 0.0,
     n_frames: int | None = None,
+    unlabeled_classes=UNLABELED_CLASSES,
 ) -> DetectionScores:
     """TP/FP/FN/TN, precision, recall, accuracy, F1 of detections against truth (module doc).
 
     ``gt``/``det``: MOTChallenge DataFrames (``frame, x, y, w, h``; ``conf == 0`` in ``gt``
     marks an ignored box), e.g. from :func:`~dalek_assets.mot.read_mot`.
     """
-    return _score(_prepare(gt, det, iou), iou, min_area, n_frames)
+    return _score(_prepare(gt, det, iou, unlabeled_classes), iou, min_area, n_frames)
 
 
 def area_sweep(
@@ -217,10 +239,11 @@ def area_sweep(
     areas: Iterable[float] = SWEEP_AREAS,
     iou: float = PAPER_IOU,
     n_frames: int | None = None,
+    unlabeled_classes=UNLABELED_CLASSES,
 ) -> pd.DataFrame:
     """The metrics at each minimum bounding-box area (fig:synth_vs_mix: 0..100 px^2 by 10);
     the same-frame IoU pairs are computed once for the whole sweep."""
-    p = _prepare(gt, det, iou)
+    p = _prepare(gt, det, iou, unlabeled_classes)
     rows = [asdict(_score(p, iou, float(a), n_frames)) for a in areas]
     return pd.DataFrame(rows)
 
@@ -258,15 +281,50 @@ def plot_area_sweep(
     return path
 
 
-def eval_detection_main(gt: Path, pred: Path, iou: float, min_area: float, as_json: bool) -> str:
-    """``dalek eval detection GT PRED --iou 0.01 [--min-area A] [--json]``: the text to print."""
+def read_pairs(gt: Path, pred: Path) -> tuple[pd.DataFrame, pd.DataFrame, int]:
+    """Truth and detections as two MOT tables, ``(gt, det, n_videos)``: one file each, or two
+    folders paired by relative path (module doc), each video's frames offset by a multiple of
+    10^7 so that they stay apart. A truth file without its detections file is an error (no
+    detections is an empty file, not a missing one)."""
     from dalek_assets.mot import read_mot
 
-    truth = read_mot(gt)
-    dets = read_mot(pred, kind="det")
+    gt, pred = Path(gt), Path(pred)
+    if not gt.is_dir():
+        return read_mot(gt, kind="gt"), read_mot(pred, kind="det"), 1
+    if not pred.is_dir():
+        raise ValueError(f"{gt} is a folder of ground truth, so {pred} must be a folder too")
+    files = sorted(p for p in gt.rglob(f"*{GT_SUFFIX}") if not p.name.startswith("."))
+    if not files:
+        raise ValueError(f"no ground-truth files (*{GT_SUFFIX}) under {gt}")
+    pairs = [(f, pred / f.relative_to(gt).with_name(f.name[: -len(GT_SUFFIX)] + DET_SUFFIX))
+             for f in files]
+    missing = [str(d) for _, d in pairs if not d.is_file()]
+    if missing:
+        raise ValueError(f"{len(missing)} detection file(s) missing, e.g. {missing[0]}")
+    gts, dets = [], []
+    for k, (g, d) in enumerate(pairs):
+        a, b = read_mot(g, kind="gt"), read_mot(d, kind="det")
+        a["frame"] += k * 10_000_000
+        b["frame"] += k * 10_000_000
+        gts.append(a)
+        dets.append(b)
+    return pd.concat(gts, ignore_index=True), pd.concat(dets, ignore_index=True), len(pairs)
+
+
+def eval_detection_main(gt: Path, pred: Path, iou: float, min_area: float, as_json: bool,
+                        sweep: Path | None = None) -> str:
+    """``dalek eval detection GT PRED --iou 0.01 [--min-area A] [--sweep PNG] [--json]``: the
+    text to print (``--sweep`` adds the minimum-area sweep as a table and writes its plot)."""
+    truth, dets, n_videos = read_pairs(gt, pred)
     s = detection_metrics(truth, dets, iou=iou, min_area=min_area)
-    d = s.to_dict()
+    d = {"videos": n_videos, **s.to_dict()}
+    table = None
+    if sweep is not None:
+        table = area_sweep(truth, dets, iou=iou)
+        plot_area_sweep(table, sweep, title=f"{gt} (IoU >= {iou:g})")
     if as_json:
+        if table is not None:
+            d["area_sweep"] = [DetectionScores(**r).to_dict() for r in table.to_dict("records")]
         return json.dumps(d, indent=2)
     lines = [f"detection benchmark: {gt} vs {pred} (IoU >= {iou:g}, min area {min_area:g} px^2)"]
     for k, v in d.items():
@@ -277,4 +335,18 @@ def eval_detection_main(gt: Path, pred: Path, iou: float, min_area: float, as_js
         else:
             text = str(v)
         lines.append(f"  {k:<10} {text:>10}")
+    if table is not None:
+        lines += ["", "minimum-area sweep (fig:synth_vs_mix):",
+                  format_sweep(table), f"plot: {sweep}"]
     return "\n".join(lines)
+
+
+def format_sweep(table: pd.DataFrame) -> str:
+    """The sweep as a fixed-width text table."""
+    head = f"{'min area':>8} {'TP':>7} {'FP':>7} {'FN':>7} {'precision':>9} {'recall':>7} " \
+           f"{'F1':>6} {'accuracy':>8}"
+    rows = [head]
+    for r in table.itertuples():
+        rows.append(f"{r.min_area:>8g} {r.tp:>7} {r.fp:>7} {r.fn:>7} {r.precision:>9.3f} "
+                    f"{r.recall:>7.3f} {r.f1:>6.3f} {r.accuracy:>8.3f}")
+    return "\n".join(rows)

@@ -58,6 +58,7 @@ __all__ = [
 LAYOUTS = ("yolov5", "yolov8")
 DEFAULT_IMGSZ = (640, 640)  # (H, W) for a model with a dynamic input size
 PAD_VALUE = 114
+DEFAULT_CONF = 0.25  # YOLOv5's detect.py
 _MAX_NMS = 30000  # candidates kept (highest confidence first) before NMS, as YOLOv5
 _MAX_WH = 7680.0  # class offset of the per-class NMS: boxes of two classes never overlap
 _EMPTY = np.zeros((0, 6), dtype=np.float64)
@@ -83,6 +84,20 @@ def parse_names(text: str | None, nc: int | None = None) -> dict[int, str]:
     if nc is not None:
         names = {i: names.get(i, f"class_{i}") for i in range(nc)}
     return names
+
+
+def parse_conf(text: str | None, default: float = DEFAULT_CONF) -> float:
+    """A model's own operating point (metadata ``conf_threshold``, which this project's
+    ``train-detector`` writes after choosing it on a validation set); YOLOv5's 0.25 otherwise."""
+    if text is None:
+        return default
+    try:
+        value = float(text)
+    except ValueError:
+        raise ValueError(f"model metadata conf_threshold must be a number, got {text!r}") from None
+    if not 0.0 < value < 1.0:
+        raise ValueError(f"model metadata conf_threshold must be in (0, 1), got {value}")
+    return value
 
 
 def parse_stride(text: str | None, default: int = 32) -> int:
@@ -194,7 +209,7 @@ class OnnxDetector:
         self,
         model: str | os.PathLike | bytes,
         *,
-        conf_threshold: float = 0.25,
+        conf_threshold: float | None = None,
         iou_threshold: float = 0.45,
         max_det: int = 300,
         imgsz: int | tuple[int, int] = DEFAULT_IMGSZ,
@@ -205,7 +220,6 @@ class OnnxDetector:
     ) -> None:
         if layout is not None and layout not in LAYOUTS:
             raise ValueError(f"layout must be one of {LAYOUTS}, got {layout!r}")
-        self.conf_threshold = float(conf_threshold)
         self.iou_threshold = float(iou_threshold)
         self.max_det = int(max_det)
         self.agnostic_nms = bool(agnostic_nms)
@@ -226,6 +240,10 @@ class OnnxDetector:
         self.input_dtype = np.float16 if inp.type == "tensor(float16)" else np.float32
         meta = self.session.get_modelmeta().custom_metadata_map
         self.metadata: dict[str, str] = dict(meta)
+        self.conf_threshold: float = (
+            parse_conf(meta.get("conf_threshold")) if conf_threshold is None
+            else float(conf_threshold)
+        )
         self.stride: int = parse_stride(meta.get("stride"))
         if isinstance(imgsz, int):
             imgsz = (imgsz, imgsz)

@@ -30,6 +30,18 @@ P0 = np.diag([10.0, 10.0, 10.0, 10.0, 1e4, 1e4, 1e4])
 Q = np.diag([1.0, 1.0, 1.0, 1.0, 1e-2, 1e-2, 1e-4])
 R = np.diag([1.0, 1.0, 10.0, 10.0])
 
+# The block form used by :class:`Sort`: the fields (rows) of its state table, a column per track.
+_PU, _PS, _PR = 7, 10, 13  # (a, b, c) of the (u, u') block (shared by (v, v')), of (s, s'); r
+_TSU, _AGE, _HITS, _STREAK, _ID, _DET = 14, 15, 16, 17, 18, 19  # _DET: this frame's detection
+_NCOL = 20
+_A, _B, _C = slice(_PU, _PR, 3), slice(_PU + 1, _PR, 3), slice(_PU + 2, _PR, 3)  # both blocks
+_UVS = [0, 0, 1]  # block of u, v and s
+_Q_POS = np.array([[Q[0, 0]], [Q[2, 2]]])
+_Q_VEL = np.array([[Q[4, 4]], [Q[6, 6]]])
+_R_POS = np.array([[R[0, 0]], [R[2, 2]]])
+_PREDICT_STEP = np.array([[Q[3, 3]], [1.0], [1.0]])
+_P0_BLOCKS = np.array([[P0[0, 0]], [P0[0, 4]], [P0[4, 4]], [P0[2, 2]], [P0[2, 6]], [P0[6, 6]]])
+
 
 @dataclass(frozen=True)
 class SortParams:
@@ -64,16 +76,17 @@ def box_to_z(boxes: np.ndarray) -> np.ndarray:
     return z
 
 
-def x_to_box(x: np.ndarray) -> np.ndarray:
-    """State rows -> (x1, y1, x2, y2); NaN where the state has a non-positive area."""
+def x_to_box(x: np.ndarray, scale: float = 1.0) -> np.ndarray:
+    """State rows -> (x1, y1, x2, y2), the box's width and height times ``scale`` about its
+    centre; NaN where the state has a non-positive area."""
     b = np.empty((len(x), 4))
     with np.errstate(invalid="ignore", divide="ignore"):
         w = np.sqrt(x[:, 2] * x[:, 3])
-        h = x[:, 2] / w
-    b[:, 0] = x[:, 0] - w / 2.0
-    b[:, 1] = x[:, 1] - h / 2.0
-    b[:, 2] = x[:, 0] + w / 2.0
-    b[:, 3] = x[:, 1] + h / 2.0
+        b[:, 3] = x[:, 2] / w  # h, then half of it
+        b[:, 2] = w
+    b[:, 2:] *= 0.5 * scale
+    b[:, :2] = x[:, :2] - b[:, 2:]
+    b[:, 2:] += x[:, :2]
     return b
 
 
@@ -81,12 +94,17 @@ def iou_matrix(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Pairwise IoU of (x1, y1, x2, y2) boxes: rows ``a``, columns ``b``."""
     a = np.asarray(a, dtype=np.float64)
     b = np.asarray(b, dtype=np.float64)
-    ax1, ay1, ax2, ay2 = (a[:, i, None] for i in range(4))
-    bx1, by1, bx2, by2 = (b[None, :, i] for i in range(4))
-    w = np.maximum(np.minimum(ax2, bx2) - np.maximum(ax1, bx1), 0.0)
-    h = np.maximum(np.minimum(ay2, by2) - np.maximum(ay1, by1), 0.0)
+    ax1, ay1, ax2, ay2 = a[:, :4].T[:, :, None]
+    bx1, by1, bx2, by2 = b[:, :4].T[:, None, :]
+    w = np.minimum(ax2, bx2)
+    w -= np.maximum(ax1, bx1)
+    np.maximum(w, 0.0, out=w)
+    h = np.minimum(ay2, by2)
+    h -= np.maximum(ay1, by1)
+    np.maximum(h, 0.0, out=h)
     inter = w * h
-    union = (ax2 - ax1) * (ay2 - ay1) + (bx2 - bx1) * (by2 - by1) - inter
+    union = ((ax2 - ax1) * (ay2 - ay1)) + ((bx2 - bx1) * (by2 - by1))
+    union -= inter
     out = np.zeros_like(inter)
     np.divide(inter, union, out=out, where=union > 0)
     return out
@@ -119,6 +137,14 @@ class Sort:
     size and returns an (m, 6) array of (x1, y1, x2, y2, track_id, det_index): the tracked box at
     its original size, the track's id (1, 2, ... in order of creation, as in the original) and the
     index of the detection that updated the track this frame.
+
+    Why it is fast: P0, Q, R and H = [I4 | 0] are block-diagonal in the pairs (u, u'), (v, v'),
+    (s, s') and the single r, and F couples only within them, so P keeps that structure forever:
+    the 7x7 filter is three 2-state filters with a scalar measurement and a scalar one, in closed
+    form (no matrix products or solves). (u, u') and (v, v') have the same P0, Q and R and are
+    updated together, so they share one covariance. All tracks live in one field-major table
+    (one contiguous row per field, :data:`_NCOL` fields, one column per track), so a frame costs
+    a fixed few dozen whole-array operations whatever the number of tracks.
     """
 
     def __init__(self, params: SortParams | None = None, **overrides):
@@ -130,97 +156,174 @@ class Sort:
         self.params = p
         self.frame_count = 0
         self._next_id = 0
-        self.x = np.empty((0, 7))
-        self.P = np.empty((0, 7, 7))
-        self.ids = np.empty(0, dtype=np.int64)
-        self.time_since_update = np.empty(0, dtype=np.int64)
-        self.hits = np.empty(0, dtype=np.int64)
-        self.hit_streak = np.empty(0, dtype=np.int64)
-        self.age = np.empty(0, dtype=np.int64)
+        self.T = np.empty((_NCOL, 0))
 
     @property
     def tracks_created(self) -> int:
         """How many tracks this tracker has started (its ids run 1..tracks_created)."""
         return self._next_id
 
-    def _keep(self, keep: np.ndarray) -> None:
-        for name in ("x", "P", "ids", "time_since_update", "hits", "hit_streak", "age"):
-            setattr(self, name, getattr(self, name)[keep])
+    @property
+    def x(self) -> np.ndarray:
+        """The live tracks' states [u, v, s, r, u', v', s'] (n, 7)."""
+        return self.T[:7].T.copy()
+
+    @property
+    def P(self) -> np.ndarray:
+        """The live tracks' full 7x7 covariances, rebuilt from the blocks (for inspection)."""
+        P = np.zeros((self.T.shape[1], 7, 7))
+        for (i, j), blk in (((0, 4), _PU), ((1, 5), _PU), ((2, 6), _PS)):
+            P[:, i, i], P[:, i, j], P[:, j, j] = self.T[blk:blk + 3]
+            P[:, j, i] = P[:, i, j]
+        P[:, 3, 3] = self.T[_PR]
+        return P
 
     def _predict(self) -> np.ndarray:
-        x, P = self.x, self.P
-        x[(x[:, 6] + x[:, 2]) <= 0, 6] = 0.0
-        # x <- F x and P <- F P F' + Q, with F = I plus the velocity coupling written as slices.
-        x[:, :3] += x[:, 4:]
-        P[:, :3, :] += P[:, 4:, :]
-        P[:, :, :3] += P[:, :, 4:]
-        P += Q
-        self.age += 1
-        self.hit_streak[self.time_since_update > 0] = 0
-        self.time_since_update += 1
-        return x_to_box(self.x)
+        """Step every track; returns the predicted boxes as (4, n) rows x1, y1, x2, y2."""
+        T = self.T
+        T[6, (T[6] + T[2]) <= 0] = 0.0
+        T[0:3] += T[4:7]  # x <- F x
+        # P <- F P F' + Q per 2x2 block [[a, b], [b, c]]: a + 2b + c + q_pos, b + c, c + q_vel.
+        a, b, c = T[_A], T[_B], T[_C]
+        a += b
+        a += b
+        a += c
+        a += _Q_POS
+        b += c
+        c += _Q_VEL
+        T[_STREAK, T[_TSU] > 0] = 0.0
+        T[_PR:_AGE + 1] += _PREDICT_STEP  # r's variance + Q_rr, time since update, age
+        return _boxes(T, 1.0)
 
     def _update(self, idx: np.ndarray, z: np.ndarray) -> None:
-        """Kalman update of tracks ``idx`` with measurements ``z``.
-
-        H = [I4 | 0] turns the products with H into slices: P H' = P[:, :, :4] and
-        H P H' = P[:, :4, :4]. The covariance update P - K H P equals filterpy's Joseph form
-        for the optimal gain (the tests hold the two implementations together).
-        """
-        x, P = self.x[idx], self.P[idx]
-        PHt = P[:, :, :4]
-        K = np.linalg.solve(P[:, :4, :4] + R, np.swapaxes(PHt, 1, 2)).swapaxes(1, 2)
-        self.x[idx] = x + (K @ (z - x[:, :4])[:, :, None])[:, :, 0]
-        self.P[idx] = P - K @ P[:, :4, :]
-        self.time_since_update[idx] = 0
-        self.hits[idx] += 1
-        self.hit_streak[idx] += 1
+        """Kalman update of tracks ``idx`` with measurements ``z`` (4, k) rows u, v, s, r: per
+        block S = a + R, K = (a, b) / S, x += K (z - x), P <- (I - K H) P. That equals
+        filterpy's Joseph form for the optimal gain (the tests hold the two together)."""
+        t = self.T[:, idx]
+        a, b, c = t[_A], t[_B], t[_C]
+        s = a + _R_POS
+        ka, kb = a / s, b / s
+        y = z - t[:4]
+        t[0:3] += ka[_UVS] * y[:3]
+        t[4:7] += kb[_UVS] * y[:3]
+        c -= kb * b
+        b -= ka * b
+        a -= ka * a
+        pr = t[_PR]
+        kr = pr / (pr + R[3, 3])
+        t[3] += kr * y[3]
+        pr -= kr * pr
+        t[_TSU] = 0.0
+        t[_HITS:_STREAK + 1] += 1.0
+        self.T[:, idx] = t
 
     def update(self, dets: np.ndarray | None = None) -> np.ndarray:
         p = self.params
         self.frame_count += 1
-        if len(self.ids) == 0 and (dets is None or len(dets) == 0):
+        n_trk = self.T.shape[1]
+        if n_trk == 0 and (dets is None or len(dets) == 0):
             return np.empty((0, 6))  # nothing to predict, nothing to start: an idle frame
-        dets = np.empty((0, 4)) if dets is None else np.asarray(dets, dtype=np.float64)
-        dets = scale_boxes(dets.reshape(-1, dets.shape[-1] if dets.size else 4)[:, :4],
-                           p.scale_factor)
+        d = np.empty((0, 4)) if dets is None else np.asarray(dets, dtype=np.float64)
+        d = d.reshape(-1, d.shape[-1] if d.size else 4)[:, :4].T
+        # The scaled boxes (what SORT tracks) and their measurements (u, v, s, r) in one go.
+        c = d[:2] + d[2:4]
+        c *= 0.5
+        wh = d[2:4] - d[:2]
+        wh *= p.scale_factor
+        half = wh * 0.5
+        boxes = np.concatenate([c - half, c + half])
+        z = np.empty((4, d.shape[1]))
+        z[:2] = c
+        np.multiply(wh[0], wh[1], out=z[2])
+        np.divide(wh[0], wh[1], out=z[3])
 
         predicted = self._predict()
-        finite = np.isfinite(predicted).all(axis=1)
-        if not finite.all():  # a track whose area went negative: the original drops it
-            self._keep(finite)
-            predicted = predicted[finite]
+        if not np.isfinite(predicted.sum()):  # a track whose area went negative: dropped
+            finite = np.isfinite(predicted).all(axis=0)
+            self.T = self.T[:, finite]
+            predicted = predicted[:, finite]
 
-        matches, unmatched_d, _ = associate(dets, predicted, p.iou_threshold)
-        det_of_track = np.full(len(self.ids), -1, dtype=np.int64)
-        if len(matches):
-            self._update(matches[:, 1], box_to_z(dets[matches[:, 0]]))
-            det_of_track[matches[:, 1]] = matches[:, 0]
+        # Association as :func:`associate`, inlined: only the unmatched detections are needed.
+        T = self.T
+        T[_DET] = -1.0
+        n_det = boxes.shape[1]
+        unmatched = np.arange(n_det)
+        if T.shape[1] and n_det:
+            iou = _iou(boxes, predicted)
+            above = iou > p.iou_threshold
+            if above.sum(1).max() == 1 and above.sum(0).max() == 1:
+                md, mt = np.nonzero(above)
+            else:
+                md, mt = linear_sum_assignment(-iou)
+                ok = iou[md, mt] >= p.iou_threshold
+                md, mt = md[ok], mt[ok]
+            if len(md):
+                self._update(mt, z[:, md])
+                T[_DET, mt] = md
+                free = np.ones(n_det, dtype=bool)
+                free[md] = False
+                unmatched = unmatched[free]
 
-        if len(unmatched_d):
-            n = len(unmatched_d)
-            x_new = np.zeros((n, 7))
-            x_new[:, :4] = box_to_z(dets[unmatched_d])
-            self.x = np.concatenate([self.x, x_new])
-            self.P = np.concatenate([self.P, np.broadcast_to(P0, (n, 7, 7))])
-            self.ids = np.concatenate([self.ids, self._next_id + np.arange(n)])
+        if len(unmatched):
+            n = len(unmatched)
+            new = np.zeros((_NCOL, n))
+            new[:4] = z[:, unmatched]
+            new[_PU:_PR] = _P0_BLOCKS
+            new[_PR] = P0[3, 3]
+            new[_ID] = np.arange(self._next_id, self._next_id + n)
+            new[_DET] = unmatched
             self._next_id += n
-            zeros = np.zeros(n, dtype=np.int64)
-            self.time_since_update = np.concatenate([self.time_since_update, zeros])
-            self.hits = np.concatenate([self.hits, zeros])
-            self.hit_streak = np.concatenate([self.hit_streak, zeros])
-            self.age = np.concatenate([self.age, zeros])
-            det_of_track = np.concatenate([det_of_track, unmatched_d])
+            T = self.T = np.concatenate([T, new], axis=1)
 
-        out = (self.time_since_update < 1) & (
-            (self.hit_streak >= p.min_hits) | (self.frame_count <= p.min_hits))
-        boxes = scale_boxes(x_to_box(self.x[out]), 1.0 / p.scale_factor)
+        out = T[_STREAK] >= p.min_hits
+        if self.frame_count <= p.min_hits:
+            out[:] = True
+        out &= T[_TSU] < 1
         # The original walks its track list backwards when it collects the output.
-        order = np.arange(out.sum())[::-1]
-        result = np.concatenate(
-            [boxes[order], (self.ids[out][order] + 1)[:, None],
-             det_of_track[out][order][:, None]], axis=1)
-        alive = self.time_since_update <= p.max_age
-        if not alive.all():
-            self._keep(alive)
+        cols = T[:, out][:, ::-1]
+        result = np.empty((cols.shape[1], 6))
+        if cols.shape[1]:
+            result[:, :4] = _boxes(cols, 1.0 / p.scale_factor).T
+            result[:, 4] = cols[_ID] + 1.0
+            result[:, 5] = cols[_DET]
+        if (T[_TSU] > p.max_age).any():
+            self.T = T[:, T[_TSU] <= p.max_age]
         return result
+
+
+def _boxes(T: np.ndarray, scale: float) -> np.ndarray:
+    """Boxes (4, n) x1, y1, x2, y2 of a field-major state table, width and height times
+    ``scale``; NaN (through the square root) where the area or aspect is negative."""
+    sr = T[2] * T[3]
+    if sr.size == 0 or sr.min() > 0:
+        w = np.sqrt(sr)
+        h = T[2] / w
+    else:
+        with np.errstate(invalid="ignore", divide="ignore"):
+            w = np.sqrt(sr)
+            h = T[2] / w
+    b = np.empty((4, T.shape[1]))
+    half = b[2:]
+    half[0], half[1] = w, h
+    half *= 0.5 * scale
+    np.subtract(T[:2], half, out=b[:2])
+    half += T[:2]
+    return b
+
+
+def _iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """:func:`iou_matrix` of (4, n) and (4, m) box rows, for boxes of positive size."""
+    ax1, ay1, ax2, ay2 = a[:, :, None]
+    bx1, by1, bx2, by2 = b[:, None, :]
+    w = np.minimum(ax2, bx2)
+    w -= np.maximum(ax1, bx1)
+    np.maximum(w, 0.0, out=w)
+    h = np.minimum(ay2, by2)
+    h -= np.maximum(ay1, by1)
+    np.maximum(h, 0.0, out=h)
+    inter = w * h
+    union = ((a[2] - a[0]) * (a[3] - a[1]))[:, None] + (b[2] - b[0]) * (b[3] - b[1])
+    union -= inter
+    np.maximum(union, 1e-300, out=union)  # two empty boxes: 0 / tiny = 0, as iou_matrix
+    inter /= union
+    return inter

@@ -24,8 +24,10 @@ with MOTChallenge metrics; "Monitoring Camera Orientation Changes" needs the tru
                                            then time (interpolate linearly, as the renderer does)
     truth/cam<N>/<YYYY-MM-DD>/<stem>.gt.txt  MOTChallenge ground truth of one segment
 
-gt rows are ``frame,id,x,y,w,h,1,class,visibility``, sorted by (frame, id), 3 decimals (the
-conventions of :mod:`.mot`, so :func:`~.mot.read_mot` reads them):
+gt rows are ``frame,id,x,y,w,h,conf,class,visibility``, sorted by (frame, id), 3 decimals (the
+conventions of :mod:`.mot`, so :func:`~.mot.read_mot` reads them). The simulator writes
+``conf = 1`` for every object in view; ``dalek dataset labeled-frames`` then sets it to what a
+human labeler would box (:mod:`.labeling`: visible aerial objects, 0 = ignore):
 
 * ``frame`` is 1-based (frame 1 = the file's first frame, shown at true start = nominal start +
   clock error); ``id`` is unique within the whole archive, ``trajectory_id`` (objects.csv) ties

@@ -20,6 +20,11 @@ import torch
 
 from dalek_assets.training.loss import yolo_loss
 from dalek_assets.training.model import ANCHORS, STRIDE, DalekNet, Exported
+from dalek_assets.training.operating_point import (
+    VALIDATION_CAMERAS,
+    choose_conf_threshold,
+    validation_set,
+)
 
 CLASS_NAMES = ("airplane", "bird")
 
@@ -113,7 +118,8 @@ def train(frames: np.ndarray, boxes: list[np.ndarray], cfg: TrainConfig, log=pri
 
 
 def export_onnx(net: DalekNet, path: Path, height: int = 512, width: int = 640) -> Path:
-    """ONNX at the native input, YOLOv5 layout, with YOLOv5's ``stride``/``names`` metadata."""
+    """ONNX at the native input, YOLOv5 layout, with YOLOv5's ``stride``/``names`` metadata
+    (the operating point is added by :func:`choose_conf_threshold`)."""
     import onnx
 
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -146,6 +152,8 @@ def write_model_card(path: Path, cfg: TrainConfig, data: dict, metrics: dict,
 
 def train_detector_main(out: Path, frames: int, epochs: int, seed: int) -> str:
     """Make the training frames, train, export ONNX + model card; returns a summary."""
+    import tempfile
+
     from dalek_assets.training.data import make_training_set
 
     cfg = TrainConfig(seed=seed, frames=frames, epochs=epochs)
@@ -153,9 +161,16 @@ def train_detector_main(out: Path, frames: int, epochs: int, seed: int) -> str:
     images, boxes = make_training_set(frames, seed=seed)
     net = train(images, boxes, cfg)
     path = export_onnx(net, out)
-    seconds = time.monotonic() - t0
     data = {"generator": "dalek_assets.training.data.make_training_set", "seed": seed,
             "frames": frames, "boxes": int(sum(len(b) for b in boxes))}
-    card = write_model_card(path, cfg, data, metrics={}, seconds=seconds)
+    del images
+    with tempfile.TemporaryDirectory() as tmp:
+        val = validation_set(Path(tmp) / "val", seed + 1)
+        chosen = choose_conf_threshold(path, val, Path(tmp))
+    metrics = {"validation": {"generator": "dalek dataset labeled-frames (first day, cameras "
+                              f"{list(VALIDATION_CAMERAS)})", "seed": seed + 1, "iou": 0.01,
+                              **chosen}}
+    seconds = time.monotonic() - t0
+    card = write_model_card(path, cfg, data, metrics=metrics, seconds=seconds)
     size = path.stat().st_size / 1e6
     return f"trained in {seconds:.0f} s: {path} ({size:.2f} MB), model card {card}"

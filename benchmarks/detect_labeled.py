@@ -1,0 +1,98 @@
+"""The detector on the simulator's labeled set: the paper's "YOLOv5 Benchmark on Manually Labeled
+Dataset" (TP, FP, FN, precision, recall, accuracy, F1 at IoU >= 0.01) and the minimum-box-area
+sweep of ``fig:synth_vs_mix``, as a table and a plot.
+
+The labeled set is ``dalek dataset labeled-frames`` (every camera, the five-minute videos at
+midnight, noon and 6 PM on three January days; the labeler's rule of
+:mod:`dalek_assets.synthetic.labeling` decides which truth boxes count), generated here with
+``--seed`` if ``--data`` does not hold it yet: use a seed the model never trained on (the
+training frames come from a different generator and seed altogether). Detections go through the
+pipeline's own path (``dalek detect ARCHIVE``: FFC square dropped, treeline-masked boxes left
+out). ``--card`` writes the figures into the model's card.
+
+    python benchmarks/detect_labeled.py [--model M.onnx] [--seed 1] [--data DIR] [--card] [--reuse]
+
+Physical limit quoted: decode + detect frames/s against the 80 frames/s that keep up with
+eight cameras at 10 fps.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+from dalek_assets.reconstruction.detect_segment import default_model_path, detect_main
+from dalek_assets.reconstruction.detection_metrics import (
+    PAPER_IOU,
+    area_sweep,
+    detection_metrics,
+    format_sweep,
+    plot_area_sweep,
+    read_pairs,
+)
+from dalek_assets.reconstruction.detector import OnnxDetector
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--model", type=Path, default=None, help="ONNX model (default: packaged)")
+    ap.add_argument("--seed", type=int, default=1, help="labeled-set seed (never trained on)")
+    ap.add_argument("--data", type=Path, default=None,
+                    help="labeled set folder (default: benchmarks/out/labeled_<seed>)")
+    ap.add_argument("--out", type=Path, default=Path("benchmarks/out"))
+    ap.add_argument("--card", action="store_true", help="record the figures in the model card")
+    ap.add_argument("--reuse", action="store_true",
+                    help="score existing detections of this model instead of detecting again")
+    args = ap.parse_args()
+    model = args.model or default_model_path()
+    data = args.data or args.out / f"labeled_{args.seed}"
+    if not (data / "truth" / "labeling.json").exists():
+        from dalek_assets.cli import main as dalek
+
+        t0 = time.perf_counter()
+        dalek(["dataset", "labeled-frames", "--out", str(data), "--seed", str(args.seed)])
+        print(f"generated {data} in {time.perf_counter() - t0:.0f} s")
+    det_dir = args.out / f"labeled_{args.seed}_det_{model.stem}"
+    t0 = time.perf_counter()
+    if args.reuse and det_dir.is_dir():
+        print(f"re-scoring the detections in {det_dir} (--reuse: made by this model earlier)")
+    else:
+        print(detect_main(data, model, det_dir))
+    seconds = time.perf_counter() - t0
+
+    gt, det, n_videos = read_pairs(data / "truth", det_dir)
+    s = detection_metrics(gt, det, iou=PAPER_IOU)
+    sweep = area_sweep(gt, det, iou=PAPER_IOU)
+    plot = plot_area_sweep(sweep, args.out / f"labeled_{args.seed}_area_sweep.png",
+                           title=f"{model.name} on the labeled set (seed {args.seed})")
+    labeling = json.loads((data / "truth" / "labeling.json").read_text())
+    print(f"\n{n_videos} videos, {labeling['labeled']} labeled boxes of {labeling['boxes']} "
+          f"truth boxes; IoU >= {PAPER_IOU} (paper: precision 0.737, recall 0.627)")
+    for k in ("tp", "fp", "fn", "ignored", "precision", "recall", "accuracy", "f1"):
+        v = getattr(s, k)
+        print(f"  {k:<10} {v:.4f}" if isinstance(v, float) else f"  {k:<10} {v}")
+    print("\nminimum-area sweep (fig:synth_vs_mix)")
+    print(format_sweep(sweep))
+    print(f"\nplot: {plot}; detection took {seconds:.0f} s")
+    if args.card:
+        card_path = model.with_suffix(".card.json")
+        card = json.loads(card_path.read_text()) if card_path.exists() else {}
+        card.setdefault("metrics", {})["labeled_set"] = {
+            "generator": "dalek dataset labeled-frames", "seed": args.seed, "videos": n_videos,
+            "labeled_boxes": labeling["labeled"], "labeling_rule": labeling["rule"],
+            "iou": PAPER_IOU, "conf_threshold": OnnxDetector(model).conf_threshold,
+            **{k: (round(v, 4) if isinstance(v, float) else v)
+               for k, v in s.to_dict().items() if k not in ("iou", "min_area", "tn")},
+            "area_sweep": [{k: (round(r[k], 4) if isinstance(r[k], float) else r[k])
+                            for k in ("min_area", "tp", "fp", "fn", "precision", "recall",
+                                      "f1", "accuracy")}
+                           for r in sweep.to_dict("records")],
+        }
+        card_path.write_text(json.dumps(card, indent=2) + "\n")
+        print(f"model card updated: {card_path}")
+
+
+if __name__ == "__main__":
+    main()
