@@ -250,8 +250,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("train-detector", help="train the default detector on simulated frames")
     p.add_argument("--out", default="dalek_assets/resources/models/detector.onnx")
-    p.add_argument("--frames", type=int, default=3000)
-    p.add_argument("--epochs", type=int, default=12)
+    p.add_argument("--frames", type=int, default=10000)
+    p.add_argument("--epochs", type=int, default=20)
     p.add_argument("--seed", type=int, default=20240101)
     p.set_defaults(func=cmd_train_detector)
 

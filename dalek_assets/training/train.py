@@ -32,8 +32,8 @@ CLASS_NAMES = ("airplane", "bird")
 @dataclass(frozen=True)
 class TrainConfig:
     seed: int = 20240101
-    frames: int = 3000
-    epochs: int = 12
+    frames: int = 10000  # the packaged model's (its card): `dalek train-detector` reproduces it
+    epochs: int = 20
     batch: int = 8
     lr: float = 3e-3
     width: int = 8
