@@ -382,3 +382,26 @@ def test_detect_main_writes_mot(tmp_path, monkeypatch):
     monkeypatch.setattr(detect_segment_module, "DEFAULT_MODEL_PATH", tmp_path / "none.onnx")
     with pytest.raises(FileNotFoundError, match="dalek train-detector"):
         detect_main(path, None, tmp_path / "det.txt")
+
+
+def test_detect_main_over_an_archive_folder(tmp_path):
+    from dalek_assets.synthetic.archive import simulate_archive
+
+    arch = tmp_path / "arch"
+    simulate_archive(arch, "labeled", seed=3, cameras=(5,), days=1, hours=(0,),
+                     segment_seconds=20, pipeline_inputs=False)
+    videos = sorted(arch.glob("cam5/*/*.mp4"))
+    assert videos
+    bad = videos[0].with_name("cam5_20240108T050500Z.mp4")  # a corrupt segment among them
+    bad.write_bytes(b"not a video")
+    model = tmp_path / "m.onnx"
+    model.write_bytes(_segment_model())
+    text = detect_main(arch, model, tmp_path / "det")
+    out = sorted((tmp_path / "det").rglob("*.txt"))
+    assert [p.relative_to(tmp_path / "det") for p in out] == [
+        v.relative_to(arch).with_suffix(".txt") for v in videos]
+    assert f"{len(videos) + 1} segments" in text and "1 segment(s) not fully read" in text
+    assert bad.name in text
+    # 200 frames x the model's 3 boxes, less the FFC-square one and any on camera 5's treeline.
+    n = len(read_mot(out[0], kind="det"))
+    assert 0 < n <= 3 * 200

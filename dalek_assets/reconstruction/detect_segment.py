@@ -298,26 +298,28 @@ def _detect_one(video: Path, detector: OnnxDetector, out: Path) -> str:
 
 
 def _detect_archive(root: Path, detector: OnnxDetector, out: Path) -> str:
+    from dalek_assets.calibration.camera import site_cameras
     from dalek_assets.ingest.archive import parse_segment_name
     from dalek_assets.site import load_site
 
-    pattern = load_site().archive.pattern
+    site = load_site()
+    pattern = site.archive.pattern
+    cameras = site_cameras(site)  # once: every segment of a camera shares its treeline mask
     videos = []
     for p in sorted(root.rglob("*")):
         if p.is_file() and not p.name.startswith("."):
             try:
-                parse_segment_name(p.relative_to(root), pattern)
+                camera, _ = parse_segment_name(p.relative_to(root), pattern)
             except ValueError:
                 continue
-            videos.append(p)
+            videos.append((p, cameras[camera].mask if camera in cameras else None))
     if not videos:
         raise ValueError(f"no segments named by the archive layout ({pattern}) under {root}")
     t0 = time.perf_counter()
     frames = dets = 0
     failed = []
-    for p in videos:
+    for p, mask in videos:
         rel = p.relative_to(root)
-        mask, _ = _camera_mask(p)
         try:
             df, s = detect_segment(p, detector, mask=mask)
         except ValueError as exc:

@@ -35,11 +35,26 @@ _PU, _PS, _PR = 7, 10, 13  # (a, b, c) of the (u, u') block (shared by (v, v')),
 _TSU, _AGE, _HITS, _STREAK, _ID, _DET = 14, 15, 16, 17, 18, 19  # _DET: this frame's detection
 _NCOL = 20
 _A, _B, _C = slice(_PU, _PR, 3), slice(_PU + 1, _PR, 3), slice(_PU + 2, _PR, 3)  # both blocks
-_UVS = [0, 0, 1]  # block of u, v and s
-_Q_POS = np.array([[Q[0, 0]], [Q[2, 2]]])
-_Q_VEL = np.array([[Q[4, 4]], [Q[6, 6]]])
 _R_POS = np.array([[R[0, 0]], [R[2, 2]]])
-_PREDICT_STEP = np.array([[Q[3, 3]], [1.0], [1.0]])
+
+
+def _predict_map() -> tuple[np.ndarray, np.ndarray]:
+    """The predict step on fields 0.._AGE as new = M @ old + q: x <- F x; per 2x2 covariance
+    block [[a, b], [b, c]] of (pos, vel): F P F' + Q = [[a + 2b + c + q_pos, b + c],
+    [., c + q_vel]]; r's variance + Q_rr; time since update and age + 1."""
+    n = _AGE + 1
+    M, q = np.eye(n), np.zeros((n, 1))
+    M[0, 4] = M[1, 5] = M[2, 6] = 1.0
+    for blk, (qp, qv) in ((_PU, (Q[0, 0], Q[4, 4])), (_PS, (Q[2, 2], Q[6, 6]))):
+        a, b, c = blk, blk + 1, blk + 2
+        M[a, b], M[a, c], M[b, c] = 2.0, 1.0, 1.0
+        q[a, 0], q[c, 0] = qp, qv
+    q[_PR, 0], q[_TSU, 0], q[_AGE, 0] = Q[3, 3], 1.0, 1.0
+    return M, q
+
+
+_N_PREDICT = _AGE + 1
+_PREDICT_M, _PREDICT_Q = _predict_map()
 _P0_BLOCKS = np.array([[P0[0, 0]], [P0[0, 4]], [P0[4, 4]], [P0[2, 2]], [P0[2, 6]], [P0[6, 6]]])
 
 
@@ -76,57 +91,42 @@ def box_to_z(boxes: np.ndarray) -> np.ndarray:
     return z
 
 
-def x_to_box(x: np.ndarray, scale: float = 1.0) -> np.ndarray:
-    """State rows -> (x1, y1, x2, y2), the box's width and height times ``scale`` about its
-    centre; NaN where the state has a non-positive area."""
-    b = np.empty((len(x), 4))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        w = np.sqrt(x[:, 2] * x[:, 3])
-        b[:, 3] = x[:, 2] / w  # h, then half of it
-        b[:, 2] = w
-    b[:, 2:] *= 0.5 * scale
-    b[:, :2] = x[:, :2] - b[:, 2:]
-    b[:, 2:] += x[:, :2]
-    return b
+def x_to_box(x: np.ndarray) -> np.ndarray:
+    """State rows -> (x1, y1, x2, y2); NaN where the state has a non-positive area."""
+    return _boxes(np.asarray(x, dtype=np.float64).T, 1.0).T
 
 
 def iou_matrix(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Pairwise IoU of (x1, y1, x2, y2) boxes: rows ``a``, columns ``b``."""
     a = np.asarray(a, dtype=np.float64)
     b = np.asarray(b, dtype=np.float64)
-    ax1, ay1, ax2, ay2 = a[:, :4].T[:, :, None]
-    bx1, by1, bx2, by2 = b[:, :4].T[:, None, :]
-    w = np.minimum(ax2, bx2)
-    w -= np.maximum(ax1, bx1)
-    np.maximum(w, 0.0, out=w)
-    h = np.minimum(ay2, by2)
-    h -= np.maximum(ay1, by1)
-    np.maximum(h, 0.0, out=h)
-    inter = w * h
-    union = ((ax2 - ax1) * (ay2 - ay1)) + ((bx2 - bx1) * (by2 - by1))
-    union -= inter
-    out = np.zeros_like(inter)
-    np.divide(inter, union, out=out, where=union > 0)
-    return out
+    return _iou(a[:, :4].T, b[:, :4].T)
+
+
+def _match(iou: np.ndarray, iou_threshold: float) -> tuple[np.ndarray, np.ndarray]:
+    """SORT's assignment on an IoU matrix: the pairs above the threshold if no row or column
+    has two of them, else the Hungarian solution on -IoU; pairs below the threshold rejected.
+    Returns (detection indices, track indices)."""
+    above = iou > iou_threshold
+    md, mt = np.nonzero(above)  # md sorted: unique rows <=> strictly increasing
+    if len(md) and (len(md) == 1 or (md[1:] > md[:-1]).all()) and (
+            np.bincount(mt).max() == 1):
+        return md, mt
+    md, mt = linear_sum_assignment(-iou)
+    ok = iou[md, mt] >= iou_threshold
+    return md[ok], mt[ok]
 
 
 def associate(dets: np.ndarray, trks: np.ndarray, iou_threshold: float):
     """Original SORT association: (matches (k, 2) [det, trk], unmatched dets, unmatched trks)."""
     if len(trks) == 0 or len(dets) == 0:
         return (np.empty((0, 2), dtype=int), np.arange(len(dets)), np.arange(len(trks)))
-    iou = iou_matrix(dets, trks)
-    above = (iou > iou_threshold).astype(np.int32)
-    if above.sum(1).max() == 1 and above.sum(0).max() == 1:
-        pairs = np.stack(np.where(above), axis=1)
-    else:
-        rows, cols = linear_sum_assignment(-iou)
-        pairs = np.stack([rows, cols], axis=1)
-    matches = pairs[iou[pairs[:, 0], pairs[:, 1]] >= iou_threshold]
+    md, mt = _match(iou_matrix(dets, trks), iou_threshold)
     free_d = np.ones(len(dets), dtype=bool)
-    free_d[matches[:, 0]] = False
+    free_d[md] = False
     free_t = np.ones(len(trks), dtype=bool)
-    free_t[matches[:, 1]] = False
-    return matches, np.flatnonzero(free_d), np.flatnonzero(free_t)
+    free_t[mt] = False
+    return np.stack([md, mt], axis=1), np.flatnonzero(free_d), np.flatnonzero(free_t)
 
 
 class Sort:
@@ -157,6 +157,12 @@ class Sort:
         self.frame_count = 0
         self._next_id = 0
         self.T = np.empty((_NCOL, 0))
+        # (x1, y1, x2, y2) -> scaled (x1, y1, x2, y2), centre (u, v), scaled (w, h).
+        f = p.scale_factor
+        lo, hi = (1.0 + f) / 2.0, (1.0 - f) / 2.0
+        self._det_map = np.array([
+            [lo, 0, hi, 0], [0, lo, 0, hi], [hi, 0, lo, 0], [0, hi, 0, lo],
+            [0.5, 0, 0.5, 0], [0, 0.5, 0, 0.5], [-f, 0, f, 0], [0, -f, 0, f]])
 
     @property
     def tracks_created(self) -> int:
@@ -182,17 +188,10 @@ class Sort:
         """Step every track; returns the predicted boxes as (4, n) rows x1, y1, x2, y2."""
         T = self.T
         T[6, (T[6] + T[2]) <= 0] = 0.0
-        T[0:3] += T[4:7]  # x <- F x
-        # P <- F P F' + Q per 2x2 block [[a, b], [b, c]]: a + 2b + c + q_pos, b + c, c + q_vel.
-        a, b, c = T[_A], T[_B], T[_C]
-        a += b
-        a += b
-        a += c
-        a += _Q_POS
-        b += c
-        c += _Q_VEL
         T[_STREAK, T[_TSU] > 0] = 0.0
-        T[_PR:_AGE + 1] += _PREDICT_STEP  # r's variance + Q_rr, time since update, age
+        # x <- F x, each P block <- F P F' + Q, r's variance + Q_rr, time since update and age
+        # + 1: one affine map of the first fields (:data:`_PREDICT_M`, :data:`_PREDICT_Q`).
+        T[:_N_PREDICT] = _PREDICT_M @ T[:_N_PREDICT] + _PREDICT_Q
         return _boxes(T, 1.0)
 
     def _update(self, idx: np.ndarray, z: np.ndarray) -> None:
@@ -204,8 +203,10 @@ class Sort:
         s = a + _R_POS
         ka, kb = a / s, b / s
         y = z - t[:4]
-        t[0:3] += ka[_UVS] * y[:3]
-        t[4:7] += kb[_UVS] * y[:3]
+        t[0:2] += ka[0] * y[:2]  # u and v share the first block's gain
+        t[4:6] += kb[0] * y[:2]
+        t[2] += ka[1] * y[2]
+        t[6] += kb[1] * y[2]
         c -= kb * b
         b -= ka * b
         a -= ka * a
@@ -225,15 +226,12 @@ class Sort:
             return np.empty((0, 6))  # nothing to predict, nothing to start: an idle frame
         d = np.empty((0, 4)) if dets is None else np.asarray(dets, dtype=np.float64)
         d = d.reshape(-1, d.shape[-1] if d.size else 4)[:, :4].T
-        # The scaled boxes (what SORT tracks) and their measurements (u, v, s, r) in one go.
-        c = d[:2] + d[2:4]
-        c *= 0.5
-        wh = d[2:4] - d[:2]
-        wh *= p.scale_factor
-        half = wh * 0.5
-        boxes = np.concatenate([c - half, c + half])
+        # The scaled boxes (what SORT tracks), centres and scaled sizes in one linear map, then
+        # the measurements (u, v, s = w h, r = w / h).
+        lin = self._det_map @ d
+        boxes, wh = lin[:4], lin[6:]
         z = np.empty((4, d.shape[1]))
-        z[:2] = c
+        z[:2] = lin[4:6]
         np.multiply(wh[0], wh[1], out=z[2])
         np.divide(wh[0], wh[1], out=z[3])
 
@@ -243,20 +241,13 @@ class Sort:
             self.T = self.T[:, finite]
             predicted = predicted[:, finite]
 
-        # Association as :func:`associate`, inlined: only the unmatched detections are needed.
+        # Association as :func:`associate` (only the unmatched detections are needed here).
         T = self.T
         T[_DET] = -1.0
         n_det = boxes.shape[1]
         unmatched = np.arange(n_det)
         if T.shape[1] and n_det:
-            iou = _iou(boxes, predicted)
-            above = iou > p.iou_threshold
-            if above.sum(1).max() == 1 and above.sum(0).max() == 1:
-                md, mt = np.nonzero(above)
-            else:
-                md, mt = linear_sum_assignment(-iou)
-                ok = iou[md, mt] >= p.iou_threshold
-                md, mt = md[ok], mt[ok]
+            md, mt = _match(_iou(boxes, predicted), p.iou_threshold)
             if len(md):
                 self._update(mt, z[:, md])
                 T[_DET, mt] = md
@@ -312,7 +303,8 @@ def _boxes(T: np.ndarray, scale: float) -> np.ndarray:
 
 
 def _iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """:func:`iou_matrix` of (4, n) and (4, m) box rows, for boxes of positive size."""
+    """IoU of (4, n) and (4, m) box rows (field-major), as an (n, m) matrix; 0 where the union
+    is not positive (then the intersection is 0 too: it needs two boxes of positive size)."""
     ax1, ay1, ax2, ay2 = a[:, :, None]
     bx1, by1, bx2, by2 = b[:, None, :]
     w = np.minimum(ax2, bx2)
@@ -324,6 +316,6 @@ def _iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     inter = w * h
     union = ((a[2] - a[0]) * (a[3] - a[1]))[:, None] + (b[2] - b[0]) * (b[3] - b[1])
     union -= inter
-    np.maximum(union, 1e-300, out=union)  # two empty boxes: 0 / tiny = 0, as iou_matrix
+    np.maximum(union, 1e-300, out=union)
     inter /= union
     return inter

@@ -40,6 +40,7 @@ from dalek_assets.mot import CLASS_IDS, read_mot, write_mot
 __all__ = [
     "LABELED_CLASSES",
     "MIN_CONTRAST_DN",
+    "contrast_threshold",
     "ROSE_K",
     "decoded_contrast",
     "decoded_noise",
@@ -85,6 +86,12 @@ def decoded_contrast(frame: np.ndarray, cx: np.ndarray, cy: np.ndarray,
     return out
 
 
+def contrast_threshold(sigma: float) -> float:
+    """The labeler's contrast threshold (DN) for decoded noise ``sigma``: max(3 DN, 5 sigma);
+    infinite (nothing labeled) when the noise could not be measured."""
+    return max(MIN_CONTRAST_DN, ROSE_K * sigma) if np.isfinite(sigma) else np.inf
+
+
 def decoded_noise(frames: list[np.ndarray]) -> float:
     """Temporal noise (DN RMS) of decoded frames: the clipped RMS of consecutive differences
     / sqrt 2 (clipping at 8 DN keeps moving objects and the FFC freeze out of it)."""
@@ -120,7 +127,7 @@ def label_frames(frames: Iterator[tuple[int, np.ndarray]], gt: pd.DataFrame) -> 
         if rows.size:
             contrast[rows] = decoded_contrast(frame, cx[rows], cy[rows], half[rows])
     sigma = decoded_noise(head)
-    threshold = max(MIN_CONTRAST_DN, ROSE_K * sigma) if np.isfinite(sigma) else np.inf
+    threshold = contrast_threshold(sigma)
     with np.errstate(invalid="ignore"):
         gt["conf"] = (candidate & (contrast >= threshold)).astype(float)
     gt["contrast"] = contrast

@@ -32,9 +32,8 @@ from dalek_assets.site import load_site
 from dalek_assets.synthetic.archive import CameraSky
 from dalek_assets.synthetic.blobs import draw_blobs, sigma_for_size
 from dalek_assets.synthetic.labeling import (
-    MIN_CONTRAST_DN,
     MIN_VISIBILITY,
-    ROSE_K,
+    contrast_threshold,
     decoded_contrast,
     decoded_noise,
 )
@@ -111,8 +110,7 @@ def render_training_sequence(rng: np.random.Generator, views, n_objects: int,
 
 def _label(frames: list[np.ndarray], tables: list[np.ndarray]) -> list[np.ndarray]:
     """The labeler's boxes (k, 5) [class, x1, y1, x2, y2] (pixel edges) of decoded frames."""
-    sigma = decoded_noise(frames)
-    threshold = max(MIN_CONTRAST_DN, ROSE_K * sigma)
+    threshold = contrast_threshold(decoded_noise(frames))
     boxes = []
     for f, tab in zip(frames, tables, strict=True):
         cls, u, v, size, vis, _, inside = tab.T

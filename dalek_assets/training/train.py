@@ -23,6 +23,7 @@ from dalek_assets.training.model import ANCHORS, STRIDE, DalekNet, Exported
 from dalek_assets.training.operating_point import (
     VALIDATION_CAMERAS,
     choose_conf_threshold,
+    set_model_metadata,
     validation_set,
 )
 
@@ -120,8 +121,6 @@ def train(frames: np.ndarray, boxes: list[np.ndarray], cfg: TrainConfig, log=pri
 def export_onnx(net: DalekNet, path: Path, height: int = 512, width: int = 640) -> Path:
     """ONNX at the native input, YOLOv5 layout, with YOLOv5's ``stride``/``names`` metadata
     (the operating point is added by :func:`choose_conf_threshold`)."""
-    import onnx
-
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp.onnx")
     torch.onnx.export(
@@ -129,14 +128,9 @@ def export_onnx(net: DalekNet, path: Path, height: int = 512, width: int = 640) 
         input_names=["images"], output_names=["output0"], opset_version=17,
         dynamic_axes={"images": {0: "batch"}, "output0": {0: "batch"}}, dynamo=False,
     )
-    model = onnx.load(str(tmp))
-    meta = {"stride": str(STRIDE), "names": str(dict(enumerate(CLASS_NAMES))),
-            "anchors": json.dumps(ANCHORS), "producer": "dalek-assets train-detector"}
-    for k, v in meta.items():
-        entry = model.metadata_props.add()
-        entry.key, entry.value = k, v
-    onnx.save(model, str(path))
-    tmp.unlink(missing_ok=True)
+    set_model_metadata(tmp, stride=str(STRIDE), names=str(dict(enumerate(CLASS_NAMES))),
+                       anchors=json.dumps(ANCHORS), producer="dalek-assets train-detector")
+    tmp.replace(path)
     return path
 
 
