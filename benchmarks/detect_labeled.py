@@ -10,7 +10,15 @@ training frames come from a different generator and seed altogether). Detections
 pipeline's own path (``dalek detect ARCHIVE``: FFC square dropped, treeline-masked boxes left
 out). ``--card`` writes the figures into the model's card.
 
+These figures are in-distribution: the model's training frames share the renderer, the codec
+(mp4v) and the labeler with this set. ``--shifted`` scores it out of distribution instead, on
+the ``labeled-shifted`` preset (:mod:`dalek_assets.synthetic.shifted`: another codec, noise,
+vignetting and gain, treeline, a harsher weather mix and the FFC square in colour), its
+treeline masks used for the detections' ``masked`` flag as a deployment's own would be.
+``--days N`` keeps the first N days of the set (both kinds, so that they compare).
+
     python benchmarks/detect_labeled.py [--model M.onnx] [--seed 1] [--data DIR] [--card] [--reuse]
+                                        [--days N] [--shifted]
 
 Physical limit quoted: decode + detect frames/s against the 80 frames/s that keep up with
 eight cameras at 10 fps.
@@ -20,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
 from pathlib import Path
 
@@ -45,28 +54,36 @@ def main() -> None:
     ap.add_argument("--card", action="store_true", help="record the figures in the model card")
     ap.add_argument("--reuse", action="store_true",
                     help="score existing detections of this model instead of detecting again")
+    ap.add_argument("--days", type=int, default=None, help="first N days only (default: all 3)")
+    ap.add_argument("--shifted", action="store_true",
+                    help="the out-of-distribution set (preset labeled-shifted)")
     args = ap.parse_args()
     model = args.model or default_model_path()
-    data = args.data or args.out / f"labeled_{args.seed}"
+    name = ("labeled_shifted" if args.shifted else "labeled") + f"_{args.seed}"
+    if args.days is not None:
+        name += f"_d{args.days}"
+    data = args.data or args.out / name
     if not (data / "truth" / "labeling.json").exists():
-        from dalek_assets.cli import main as dalek
-
         t0 = time.perf_counter()
-        dalek(["dataset", "labeled-frames", "--out", str(data), "--seed", str(args.seed)])
+        _generate(data, args.seed, args.days, args.shifted)
         print(f"generated {data} in {time.perf_counter() - t0:.0f} s")
-    det_dir = args.out / f"labeled_{args.seed}_det_{model.stem}"
+    det_dir = args.out / f"{name}_det_{model.stem}"
     t0 = time.perf_counter()
     if args.reuse and det_dir.is_dir():
         print(f"re-scoring the detections in {det_dir} (--reuse: made by this model earlier)")
     else:
+        site_file = data / "site" / "site.toml"
+        if site_file.is_file():  # the shifted set's own treeline masks
+            os.environ["DALEK_SITE"] = str(site_file)
         print(detect_main(data, model, det_dir))
     seconds = time.perf_counter() - t0
 
     gt, det, n_videos = read_pairs(data / "truth", det_dir)
     s = detection_metrics(gt, det, iou=PAPER_IOU)
     sweep = area_sweep(gt, det, iou=PAPER_IOU)
-    plot = plot_area_sweep(sweep, args.out / f"labeled_{args.seed}_area_sweep.png",
-                           title=f"{model.name} on the labeled set (seed {args.seed})")
+    kind = "shifted labeled set" if args.shifted else "labeled set"
+    plot = plot_area_sweep(sweep, args.out / f"{name}_area_sweep.png",
+                           title=f"{model.name} on the {kind} (seed {args.seed})")
     labeling = json.loads((data / "truth" / "labeling.json").read_text())
     print(f"\n{n_videos} videos, {labeling['labeled']} labeled boxes of {labeling['boxes']} "
           f"truth boxes; IoU >= {PAPER_IOU} (paper: precision 0.737, recall 0.627)")
@@ -79,8 +96,14 @@ def main() -> None:
     if args.card:
         card_path = model.with_suffix(".card.json")
         card = json.loads(card_path.read_text()) if card_path.exists() else {}
-        card.setdefault("metrics", {})["labeled_set"] = {
-            "generator": "dalek dataset labeled-frames", "seed": args.seed, "videos": n_videos,
+        key = "labeled_set_shifted" if args.shifted else "labeled_set"
+        if args.days is not None:
+            key += f"_{args.days}day"
+        card.setdefault("metrics", {})[key] = {
+            "generator": ("benchmarks/detect_labeled.py --shifted (preset labeled-shifted)"
+                          if args.shifted else "dalek dataset labeled-frames"),
+            "distribution": "out-of-distribution" if args.shifted else "in-distribution",
+            "days": args.days or 3, "seed": args.seed, "videos": n_videos,
             "labeled_boxes": labeling["labeled"], "labeling_rule": labeling["rule"],
             "iou": PAPER_IOU, "conf_threshold": OnnxDetector(model).conf_threshold,
             **{k: (round(v, 4) if isinstance(v, float) else v)
@@ -92,6 +115,23 @@ def main() -> None:
         }
         card_path.write_text(json.dumps(card, indent=2) + "\n")
         print(f"model card updated: {card_path}")
+
+
+def _generate(data: Path, seed: int, days: int | None, shifted: bool) -> None:
+    """Simulate and label the set (what ``dalek dataset labeled-frames`` does, or the shifted
+    preset with its own site folder)."""
+    from dalek_assets.synthetic.archive import simulate_archive
+    from dalek_assets.synthetic.labeling import label_archive
+
+    if shifted:
+        from dalek_assets.synthetic.shifted import simulate_shifted
+
+        simulate_shifted(data, seed, days=days)
+    else:
+        simulate_archive(data, "labeled", seed=seed, days=days, pipeline_inputs=False)
+    lab = label_archive(data)
+    print(f"{lab['labeled']} of {lab['boxes']} boxes labeled, decoded noise "
+          f"{lab['noise_dn_median']} DN")
 
 
 if __name__ == "__main__":

@@ -4,7 +4,9 @@ Aircraft": five months of ADS-B fixes are projected into eight cameras).
 Prints points/s for geodetic -> pixel (the ADS-B path) and pixel -> az/el, next to the floors they
 are compared against: PROJ's geodetic -> ECEF alone, a plain numpy 3x3 rotation over the same
 points, and ``cv2.projectPoints`` / ``cv2.undistortPoints`` on the same rays. Target: >= 1 M
-points/s for geodetic -> pixel on a 2-core machine. Figures only; nothing is asserted.
+points/s for geodetic -> pixel on a 2-core machine. Figures only; nothing is asserted. It also
+prints each camera's FOV through its model and the array's sky coverage (elevation bands seen at
+every / some / no azimuth; :func:`~dalek_assets.calibration.report.sky_coverage`).
 
     .venv/bin/python benchmarks/geometry.py [--points 1000000] [--repeat 3] [--camera 3]
 """
@@ -17,7 +19,7 @@ import time
 import cv2
 import numpy as np
 
-from dalek_assets.calibration import site_cameras, site_frame
+from dalek_assets.calibration import site_cameras, site_frame, sky_coverage
 from dalek_assets.calibration.geodesy import _to_ecef
 from dalek_assets.site import load_site
 
@@ -115,6 +117,16 @@ def main() -> None:
     print(f"pixel -> az/el -> pixel max error: {np.nanmax(np.hypot(u2 - uu, v2 - vv)):.2e} px")
     print(f"points in camera {cam.id}'s field of view: {cam.in_fov(u, v).mean():.1%}")
     print(f"geodetic_to_pixel: {n / t_geo / 1e6:.2f} M points/s (target >= 1 M points/s)")
+
+    print("field of view through the model (H x V, deg; fx = fy):")
+    for c in cams.values():
+        h_fov, v_fov = c.measured_fov_deg()
+        print(f"  camera {c.id}: f = {c.K[0, 0]:.2f} px, {h_fov:.3f} x {v_fov:.3f}")
+    cov = sky_coverage(list(cams.values()))
+    for key in ("fov", "sky"):
+        bands = ", ".join(f"{r['el_deg'][0]:g}-{r['el_deg'][1]:g} {r['coverage']}"
+                          for r in cov[key])
+        print(f"sky coverage ({key}, elevation deg): {bands}")
 
 
 if __name__ == "__main__":

@@ -7,8 +7,15 @@ Detections: the visible ground-truth boxes, each one missed with probability ``-
 and its centre jittered by ``--jitter`` px (seeded): an idealised detector with YOLOv5's
 intermittent misses, which is what scale_factor is there to bridge. With ``--detector [MODEL]``
 the detections are the ONNX detector's on each clip's video instead (default: the packaged
-model; treeline-masked detections dropped, as in the pipeline): YOLO + SORT end to end, the
-paper's table ``tab:yolo_sort_synthetic`` (the sweeps are then skipped).
+model): YOLO + SORT end to end, the paper's table ``tab:yolo_sort_synthetic`` (the sweeps are
+then skipped). As in the pipeline, SORT tracks every detection and the treeline-masked ones and
+their track points are removed afterwards (the paper's census masks after tracking).
+
+The reconstruction counts apply one size filter (boxes > 3x3 px) to truth, detections and track
+boxes; purity and fragmentation are printed over all tracks and over the tracks with enough
+boxes to match (>= 3), with the diagnosis counts of
+:func:`~dalek_assets.reconstruction.metrics.pipeline_counts` (warm-up fragments, restarts, true
+trajectories too fast or too short for SORT).
 
     python benchmarks/sort_synthetic.py [--clips 60] [--seed 0] [--out benchmarks/out]
     python benchmarks/sort_synthetic.py --clips 60 --detector
@@ -78,15 +85,28 @@ def load_clips(root: Path, miss_rate: float, jitter: float, seed: int, detector=
 
 
 def detector_detections(video: Path, detector, mask) -> pd.DataFrame:
-    """The detector's unmasked detections of one clip as MOTChallenge rows (1-based frames)."""
+    """The detector's detections of one clip as MOTChallenge rows (1-based frames) with their
+    ``masked`` flag (treeline)."""
     from dalek_assets.reconstruction.detect_segment import detect_segment
 
     df, _ = detect_segment(video, detector, mask=mask)
-    df = df[~df["masked"].to_numpy(bool)]
     return pd.DataFrame({"frame": df["frame_index"].to_numpy() + 1, "id": -1,
                          "x": df["x1"].to_numpy(), "y": df["y1"].to_numpy(),
                          "w": df["w"].to_numpy(), "h": df["h"].to_numpy(),
-                         "conf": df["score"].to_numpy()})
+                         "conf": df["score"].to_numpy(),
+                         "masked": df["masked"].to_numpy(bool)})
+
+
+def mask_after_tracking(det: pd.DataFrame, hyp: pd.DataFrame):
+    """Remove the treeline-masked detections and the track points they made, once SORT has
+    seen them all (``det_row`` renumbered into the kept detections)."""
+    if "masked" not in det.columns:
+        return det, hyp
+    masked = det["masked"].to_numpy(bool)
+    new_row = np.cumsum(~masked) - 1
+    rows = hyp["det_row"].to_numpy(np.int64)
+    hyp = hyp[~masked[rows]].assign(det_row=new_row[rows[~masked[rows]]])
+    return det[~masked].drop(columns="masked").reset_index(drop=True), hyp
 
 
 def evaluate(clips, params: SortParams):
@@ -94,10 +114,10 @@ def evaluate(clips, params: SortParams):
     counts: dict[str, PipelineCounts] = {t: PipelineCounts() for t in TYPES}
     frames, t0 = 0, time.perf_counter()
     for t, gt, det in clips:
-        hyp = track_mot_detections(det, params)
+        det, hyp = mask_after_tracking(det, track_mot_detections(det, params))
         frames += int(gt["frame"].max())
         per_type[t].append(tracking_metrics(gt, hyp, iou=0.5))
-        counts[t] = counts[t] + pipeline_counts(gt, det, hyp)
+        counts[t] = counts[t] + pipeline_counts(gt, det, hyp, sort=params)
     elapsed = time.perf_counter() - t0
     table = {t: combine(v) for t, v in per_type.items()}
     table["all"] = combine([m for v in per_type.values() for m in v])
@@ -154,9 +174,13 @@ def main() -> None:
     keys = ["fp", "fn", "recall", "precision", "ids", "mota", "motp", "fm", "idp", "idr", "idf1",
             "gt_trajectories"]
     print(fmt_table({k: v.to_dict() for k, v in table.items()}, keys))
-    print("\nReconstruction counts (tab:yolo_sort_synthetic; boxes > 3x3 px, IoU > 0.1)")
+    print("\nReconstruction counts (tab:yolo_sort_synthetic; truth, detection and track boxes "
+          "> 3x3 px, IoU > 0.1; matchable tracks: >= 3 boxes)")
     rates = {k: v.rates() for k, v in counts.items()}
     print(fmt_table(rates, list(rates["all"])))
+    print("\nDiagnosis (counts; see dalek_assets.reconstruction.metrics.pipeline_counts)")
+    diag = {k: v.diagnosis() for k, v in counts.items()}
+    print(fmt_table(diag, list(diag["all"])))
     print(f"\ntracking + scoring: {fps:.0f} frames/s (real time for one camera: 10 frames/s)\n")
     if detector is not None:
         return

@@ -18,39 +18,10 @@ import csv
 import json
 import sys
 from collections.abc import Sequence
-from datetime import date, datetime
 from pathlib import Path
 
 from dalek_assets.paths import default_archive, default_warehouse
-
-
-def _jsonable(value):
-    if isinstance(value, datetime | date):
-        return value.isoformat()
-    if isinstance(value, Path):
-        return str(value)
-    if hasattr(value, "tolist"):
-        return value.tolist()
-    return value
-
-
-def format_table(names: Sequence[str], rows: Sequence[Sequence], max_width: int = 60) -> str:
-    """A plain fixed-width text table (what a person reads in a terminal)."""
-
-    def cell(v) -> str:
-        s = "NULL" if v is None else str(_jsonable(v))
-        return s if len(s) <= max_width else s[: max_width - 1] + "…"
-
-    cells = [[cell(v) for v in row] for row in rows]
-    widths = [max([len(n), *(len(r[i]) for r in cells)]) for i, n in enumerate(names)]
-    line = "+-" + "-+-".join("-" * w for w in widths) + "-+"
-    out = [line, "| " + " | ".join(n.ljust(w) for n, w in zip(names, widths, strict=True)) + " |"]
-    out.append(line)
-    out += ["| " + " | ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)) + " |"
-            for r in cells]
-    out.append(line)
-    out.append(f"({len(rows)} row{'s' if len(rows) != 1 else ''})")
-    return "\n".join(out)
+from dalek_assets.textfmt import format_table, jsonable
 
 
 def cmd_site(args) -> int:
@@ -59,7 +30,7 @@ def cmd_site(args) -> int:
 
     report = site_report(load_site(args.site))
     if args.json:
-        print(json.dumps(report, indent=2, default=_jsonable))
+        print(json.dumps(report, indent=2, default=jsonable))
         return 0
     s = report["site"]
     lat, lon = s["latitude_deg"], s["longitude_deg"]
@@ -86,11 +57,11 @@ def cmd_sql(args) -> int:
 
     names, rows = Warehouse(args.warehouse).query(args.query)
     if args.format == "json":
-        print(json.dumps([dict(zip(names, map(_jsonable, r), strict=True)) for r in rows]))
+        print(json.dumps([dict(zip(names, map(jsonable, r), strict=True)) for r in rows]))
     elif args.format == "csv":
         writer = csv.writer(sys.stdout)
         writer.writerow(names)
-        writer.writerows([[_jsonable(v) for v in r] for r in rows])
+        writer.writerows([[jsonable(v) for v in r] for r in rows])
     else:
         print(format_table(names, rows))
     return 0

@@ -1,17 +1,50 @@
-"""The Dagster code location of dalek-assets (``dagster dev`` in the repository root loads it)."""
+"""The Dagster code location of dalek-assets (``dagster dev`` in the repository root loads it).
+
+:func:`build_definitions` derives every asset's code version from its code and configuration
+(:mod:`dalek_assets.defs.versions`), so the UI marks partitions built by other code, another
+detector model or other SORT parameters as stale. Runs execute in one process
+(``in_process_executor``): a camera-day's steps run one after the other anyway, and a process per
+step cost more than the step on a small camera-day; parallelism comes from the run queue
+(several camera-day runs at once, ``dagster.yaml``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
 
 import dagster as dg
 
-from dalek_assets.defs.detection_assets import DetectorResource, detections
+from dalek_assets.defs.checks import freshness_checks
+from dalek_assets.defs.detection_assets import detections
 from dalek_assets.defs.ingest_assets import recording_efficiency, video_segments
 from dalek_assets.defs.resources import default_resources
 from dalek_assets.defs.schedules import camera_day_job, daily_camera_day_schedule
-from dalek_assets.defs.tracking_assets import TrackerResource, tracks, trajectories
+from dalek_assets.defs.tracking_assets import tracks, trajectories
+from dalek_assets.defs.versions import asset_code_versions
 
-defs = dg.Definitions(
-    assets=[video_segments, recording_efficiency, detections, tracks, trajectories],
-    jobs=[camera_day_job],
-    schedules=[daily_camera_day_schedule],
-    resources={**default_resources(), "detector": DetectorResource(),
-               "tracker": TrackerResource()},
-)
+ASSETS = (video_segments, recording_efficiency, detections, tracks, trajectories)
+
+
+def versioned_assets(resources: Mapping[str, object]) -> list[dg.AssetsDefinition]:
+    """The assets with code versions derived for ``resources``."""
+    versions = asset_code_versions(resources)
+    return dg.map_asset_specs(
+        lambda spec: spec.replace_attributes(code_version=versions[spec.key.to_user_string()]),
+        list(ASSETS),
+    )
+
+
+def build_definitions(resources: Mapping[str, object] | None = None) -> dg.Definitions:
+    """The code location, with the default resources updated by ``resources``."""
+    resources = {**default_resources(), **(resources or {})}
+    return dg.Definitions(
+        assets=versioned_assets(resources),
+        asset_checks=freshness_checks(),
+        jobs=[camera_day_job],
+        schedules=[daily_camera_day_schedule],
+        resources=resources,
+        executor=dg.in_process_executor,
+    )
+
+
+defs = build_definitions()

@@ -9,20 +9,19 @@ from __future__ import annotations
 
 import contextlib
 import os
+import shlex
+import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
 
 import dagster as dg
-from dagster._core.instance.ref import InstanceRef
 
-from dalek_assets.cli import format_table
-from dalek_assets.defs.detection_assets import DetectorResource
 from dalek_assets.defs.partitions import camera_day_key, camera_day_partitions
-from dalek_assets.defs.resources import ArchiveResource, SiteResource, WarehouseResource
-from dalek_assets.defs.tracking_assets import TrackerResource
-from dalek_assets.paths import project_root
+from dalek_assets.defs.resources import ArchiveResource, WarehouseResource, default_resources
+from dalek_assets.paths import default_warehouse, project_root
 from dalek_assets.synthetic.archive import simulate_archive
+from dalek_assets.textfmt import format_table
 from dalek_assets.warehouse.store import Warehouse
 
 # Bad files are reported in the tables printed below; keep Dagster's console to errors.
@@ -38,14 +37,25 @@ def project_instance() -> Iterator[dg.DagsterInstance]:
         return
     root = project_root()
     # dagster.yaml's storage paths are relative to the repository root, as for `dagster dev`.
-    with contextlib.chdir(root):
-        ref = InstanceRef.from_dir(str(root / ".dagster"), config_dir=str(root))
-        with dg.DagsterInstance.from_ref(ref) as instance:
-            yield instance
+    with contextlib.chdir(root), dg.DagsterInstance.from_config(str(root)) as instance:
+        yield instance
+
+
+def _command(name: str, base: Path | None = None) -> str:
+    """How to call one of this environment's commands from a fresh shell: the venv's own path
+    when that venv is not on the PATH (a fresh shell has not activated it)."""
+    exe = Path(sys.executable).parent / name
+    on_path = os.environ.get("PATH", "").split(os.pathsep)
+    if not exe.exists() or str(exe.parent) in on_path:
+        return name
+    try:
+        return str(exe.relative_to(base or Path.cwd()))
+    except ValueError:
+        return str(exe)
 
 
 def run_demo(seed: int, archive: Path, warehouse: Path) -> int:
-    from dalek_assets.definitions import defs
+    from dalek_assets.definitions import build_definitions
 
     t0 = time.monotonic()
     archive, warehouse = archive.resolve(), warehouse.resolve()
@@ -53,16 +63,12 @@ def run_demo(seed: int, archive: Path, warehouse: Path) -> int:
     print(manifest.summary())
     print(f"simulated in {time.monotonic() - t0:.1f} s\n")
 
-    resources = {
-        "site": SiteResource(),
-        "archive": ArchiveResource(root=str(archive)),
-        "warehouse": WarehouseResource(root=str(warehouse)),
-        "detector": DetectorResource(),
-        "tracker": TrackerResource(),
-    }
-    assets = list(defs.assets)
+    resources = {**default_resources(), "archive": ArchiveResource(root=str(archive)),
+                 "warehouse": WarehouseResource(root=str(warehouse))}
+    defs = build_definitions(resources)
+    assets = [*defs.assets, *defs.asset_checks]
     camera_day = dg.AssetSelection.assets(
-        *[a for a in assets if getattr(a, "partitions_def", None) == camera_day_partitions]
+        *[a for a in defs.assets if getattr(a, "partitions_def", None) == camera_day_partitions]
     )
     keys = [camera_day_key(c, d) for c in manifest.cameras for d in manifest.days]
     with project_instance() as instance:
@@ -97,9 +103,12 @@ def run_demo(seed: int, archive: Path, warehouse: Path) -> int:
           "small by design; a real archive records whole schedule windows.\n")
     print(f"archive:   {archive}\nwarehouse: {warehouse} (DuckDB catalogue {wh.db_path.name})")
     print(f"done in {time.monotonic() - t0:.1f} s\n")
-    print("Next:")
-    print('  dalek sql "select * from video_segments where status <> \'ok\'"')
+    dalek, dagster = _command("dalek"), _command("dagster", project_root())
+    where = "" if warehouse == default_warehouse().resolve() \
+        else f" --warehouse {shlex.quote(str(warehouse))}"
+    print("Next (copy as printed; or `source .venv/bin/activate` first to use the bare names):")
+    print(f"  {dalek} sql \"select * from video_segments where status <> 'ok'\"{where}")
     print(f"  any DuckDB client, read-only: {wh.db_path}")
-    print(f"  cd {project_root()} && dagster dev    # then open http://localhost:3000 and "
-          "backfill from Assets > Materialize")
+    print(f"  cd {shlex.quote(str(project_root()))} && {dagster} dev    # then open "
+          "http://localhost:3000 and backfill from Assets > Materialize")
     return 0

@@ -9,8 +9,36 @@ from __future__ import annotations
 
 from datetime import date
 
+import numpy as np
+
 BLOCK = 10**7
 
 
 def camera_day_id_base(camera: int, day: date) -> int:
     return int(camera) * 10**15 + int(day.strftime("%Y%m%d")) * BLOCK
+
+
+class IdBlockOverflowError(ValueError):
+    """A camera-day produced more rows than its id block holds (they would take the next day's)."""
+
+
+def camera_day_ids(camera: int, day: date, n: int, first: int = 1):
+    """Ids ``base + first … base + first + n - 1`` of the camera-day's block, or a loud error.
+
+    An id past the block would be a valid-looking id of the *next* day (``YYYYMMDD + 1``), so the
+    partition refuses to be written rather than wrap.
+    """
+    last = first + n - 1
+    if n and (first < 1 or last >= BLOCK):
+        raise IdBlockOverflowError(
+            f"camera {camera} on {day}: {n:,} rows from number {first:,} need ids up to {last:,}, "
+            f"past the camera-day's block of {BLOCK - 1:,}; they would collide with the next "
+            "day's ids. Split the day or widen the block (a warehouse-wide id change)."
+        )
+    return camera_day_id_base(camera, day) + np.arange(first, first + n, dtype=np.int64)
+
+
+def in_block(ids, camera: int, day: date):
+    """Boolean mask: which ``ids`` lie inside the camera-day's block (number 1 … 10**7 - 1)."""
+    offset = np.asarray(ids, dtype=np.int64) - camera_day_id_base(camera, day)
+    return (offset >= 1) & (offset < BLOCK)

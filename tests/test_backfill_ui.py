@@ -2,39 +2,16 @@
 (queued run coordinator, two runs at a time), a GraphQL `launchPartitionBackfill` over four
 camera-day partitions, runs executed by the daemon in their own processes."""
 
-import json
-import os
 import shutil
-import signal
-import socket
-import subprocess
-import sys
-import time
-import urllib.request
 from pathlib import Path
 
 import pytest
 
+from dalek_assets.devserver import dagster_dev
 from dalek_assets.warehouse.store import Warehouse
 from tests.conftest import DAY, build_faulty_day
 
 ROOT = Path(__file__).resolve().parents[1]
-BIN = Path(sys.executable).parent
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _graphql(port: int, query: str) -> dict:
-    req = urllib.request.Request(
-        f"http://127.0.0.1:{port}/graphql", data=json.dumps({"query": query}).encode(),
-        headers={"content-type": "application/json"},
-    )
-    with urllib.request.urlopen(req, timeout=30) as resp:
-        return json.loads(resp.read())["data"]
 
 
 @pytest.mark.slow
@@ -45,47 +22,22 @@ def test_ui_backfill_of_four_camera_days(tmp_path):
     archive, warehouse = tmp_path / "archive", tmp_path / "warehouse"
     for camera in (1, 2, 3, 4):
         build_faulty_day(archive, camera)
-    env = {k: v for k, v in os.environ.items() if k != "DAGSTER_HOME"}
-    env.update(DALEK_ARCHIVE=str(archive), DALEK_WAREHOUSE=str(warehouse))
-    port = _free_port()
-    server = subprocess.Popen(
-        [str(BIN / "dagster"), "dev", "-m", "dalek_assets.definitions", "-p", str(port)],
-        cwd=project, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-        start_new_session=True,
-    )
-    try:
-        deadline = time.monotonic() + 120
-        while True:
-            try:
-                info = _graphql(port, "{ instance { runQueueConfig { maxConcurrentRuns } } }")
-                break
-            except OSError:
-                assert time.monotonic() < deadline, "dagster dev did not come up"
-                time.sleep(1)
+    env = {"DALEK_ARCHIVE": str(archive), "DALEK_WAREHOUSE": str(warehouse)}
+    with dagster_dev(project, env) as dev:
+        info = dev.graphql("{ instance { runQueueConfig { maxConcurrentRuns } } }")
         assert info["instance"]["runQueueConfig"]["maxConcurrentRuns"] == 2
-        keys = json.dumps([f"{c}|{DAY}" for c in (1, 2, 3, 4)])
-        launched = _graphql(port, f"""mutation {{ launchPartitionBackfill(backfillParams: {{
-            partitionNames: {keys},
-            assetSelection: [{{path: ["video_segments"]}}, {{path: ["recording_efficiency"]}}]
-            }}) {{ __typename ... on LaunchBackfillSuccess {{ backfillId }}
-                   ... on PythonError {{ message }} }} }}""")["launchPartitionBackfill"]
-        assert launched["__typename"] == "LaunchBackfillSuccess", launched
-        deadline = time.monotonic() + 300
-        while True:
-            runs = _graphql(port, "{ runsOrError { ... on Runs { results { status } } } }")
-            statuses = [r["status"] for r in runs["runsOrError"]["results"]]
-            if len(statuses) == 4 and all(s in ("SUCCESS", "FAILURE", "CANCELED")
-                                          for s in statuses):
-                break
-            assert time.monotonic() < deadline, statuses
-            time.sleep(2)
-        assert statuses == ["SUCCESS"] * 4
-    finally:
-        os.killpg(server.pid, signal.SIGTERM)
-        try:
-            server.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            os.killpg(server.pid, signal.SIGKILL)
+        dev.launch_backfill([f"{c}|{DAY}" for c in (1, 2, 3, 4)],
+                            ["video_segments", "recording_efficiency"])
+        runs = dev.wait_for_runs(4)
+        assert [r["status"] for r in runs] == ["SUCCESS"] * 4
+        # The checks ran in the runs and are visible per asset (the UI's Checks tab).
+        checks = dev.graphql('{ assetNodes(assetKeys: [{path: ["video_segments"]}]) '
+                             '{ assetChecksOrError { ... on AssetChecks { checks { name '
+                             'executionForLatestMaterialization { status } } } } } }')
+        found = {c["name"]: c["executionForLatestMaterialization"]["status"]
+                 for c in checks["assetNodes"][0]["assetChecksOrError"]["checks"]}
+        assert found == {"schema": "SUCCEEDED", "keys": "SUCCEEDED", "ranges": "SUCCEEDED",
+                         "inputs_unchanged": "SUCCEEDED"}
     wh = Warehouse(warehouse)
     assert wh.query("select camera, count(*) from video_segments group by 1 order by 1")[1] == [
         (1, 7), (2, 7), (3, 7), (4, 7)]

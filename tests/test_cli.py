@@ -49,7 +49,8 @@ def test_sql_formats_and_errors(tmp_path):
     df = pd.DataFrame({"season": ["winter"], "segments_total": [2], "segments_ok": [2],
                        "segments_bad": [0], "recorded_s": [600.0],
                        "recorded_in_schedule_s": [600.0], "expected_s": [57600.0],
-                       "efficiency": [600 / 57600], "source": ["x"]})
+                       "efficiency": [600 / 57600], "status": ["recorded"], "reason": [""],
+                       "source": ["x"]})
     wh.write_partition("recording_efficiency", df, {"camera": 1, "day": "2024-01-10"},
                        Lineage("r", "1"))
     q = "select camera, day, segments_ok from recording_efficiency"

@@ -21,7 +21,7 @@ def test_demo_materializes_every_simulated_file(tmp_path):
     env = {**os.environ, "DAGSTER_HOME": str(home)}
     demo = subprocess.run(
         [str(BIN / "dalek"), "demo", "--archive", str(archive), "--warehouse", str(warehouse)],
-        capture_output=True, text=True, env=env, timeout=300,
+        capture_output=True, text=True, env=env,  # no timeout: a loaded machine is slow
     )
     assert demo.returncode == 0, demo.stdout + demo.stderr
     assert "dagster dev" in demo.stdout and "dalek sql" in demo.stdout

@@ -49,16 +49,18 @@ def test_detections_of_a_camera_day(faulty_archive, tmp_path):
     _, ts = wh.query("select min(timestamp), max(timestamp) from detections")
     assert (ts[0][1] - ts[0][0]).total_seconds() > 600  # 3 segments 5 min apart
 
-    # Tracks: the sky box is tracked in each segment; the segments are 5 minutes apart (more
-    # than max_age frames), so each one starts a new track; masked detections are not tracked.
-    _, trk = wh.query("select count(distinct track_id), count(*), count(distinct detection_id) "
-                      "from tracks")
-    assert trk == [(3, 60, 60)]
+    # Tracks: both boxes are tracked in each segment, the treeline one too (the paper masks
+    # after tracking); the segments are 5 minutes apart (more than max_age frames), so each one
+    # starts new tracks. Every track point carries its detection's mask flag.
+    _, trk = wh.query("select count(distinct track_id), count(*), count(distinct detection_id), "
+                      "count(*) filter (where masked) from tracks")
+    assert trk == [(6, 120, 120, 60)]
     _, joined = wh.query("select count(*) from tracks t join detections d using (detection_id) "
-                         "where d.masked or d.class_name <> 'airplane'")
+                         "where t.masked <> d.masked or d.masked <> (d.class_name = 'bird')")
     assert joined == [(0,)]
-    _, traj = wh.query("select points, path_length_px, duration_s, mean_area_px2 "
-                       "from trajectories order by track_id")
-    assert [r[0] for r in traj] == [20, 20, 20]
-    assert all(r[1] == pytest.approx(0.0, abs=1e-3) and r[2] == pytest.approx(1.9) for r in traj)
-    assert traj[0][3] == pytest.approx(24.0, rel=1e-3)
+    _, traj = wh.query("select points, sky_points, path_length_px, duration_s, mean_area_px2, "
+                       "sky_path_length_px from trajectories order by sky_points desc, track_id")
+    assert [r[:2] for r in traj] == [(20, 20)] * 3 + [(20, 0)] * 3
+    assert all(r[2] == pytest.approx(0.0, abs=1e-3) and r[3] == pytest.approx(1.9) for r in traj)
+    assert traj[0][4] == pytest.approx(24.0, rel=1e-3)
+    assert traj[0][5] == pytest.approx(0.0, abs=1e-3) and traj[-1][5] is None  # no sky point

@@ -8,6 +8,8 @@ original frame's pixels.
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import onnx
 import pytest
@@ -26,6 +28,7 @@ from dalek_assets.reconstruction.detector import (
     OnnxDetector,
     letterbox_params,
     nms,
+    parse_imgsz,
     parse_names,
     parse_stride,
 )
@@ -256,6 +259,143 @@ def test_empty_output_and_bad_models():
     assert out.shape == (0, 6)
     with pytest.raises(ValueError):
         OnnxDetector(constant_model(V5_ROWS), layout="yolov7")
+
+
+# ------------------------------------------------- end-to-end layout, refusals, imgsz metadata
+
+# What ultralytics writes into an `nms=True` export (str() of each value) and into an
+# end-to-end (YOLOv10/YOLO26) one.
+ULTRA_NMS = {"author": "Ultralytics", "task": "detect", "stride": "32", "names": NAMES,
+             "imgsz": "[640, 640]", "batch": "1", "end2end": "False",
+             "args": "{'batch': 1, 'half': False, 'dynamic': False, 'nms': True}"}
+ULTRA_E2E = {**ULTRA_NMS, "end2end": "True", "args": "{'batch': 1, 'nms': False}"}
+
+# x1, y1, x2, y2, score, class in letterboxed input pixels (frame at rows 64..575), NMS-ed.
+E2E_ROWS = np.array(
+    [
+        [90.0, 159.0, 110.0, 169.0, 0.9, 1],  # A: bird
+        [615.0, 50.0, 645.0, 70.0, 0.7, 0],  # B: into the top padding and past the right edge
+        [247.25, 498.625, 253.75, 501.875, 0.3, 0],  # C: fractional pixels
+        [300.0, 300.0, 308.0, 308.0, 0.2, 1],  # D: 0.2 < 0.25 -> dropped
+        [90.0, 159.0, 110.0, 169.0, 0.8, 0],  # E: A's box as an airplane: no NMS on top
+        [0.0, 0.0, 0.0, 0.0, 0.0, 0],  # padding rows of the fixed-K output
+        [0.0, 0.0, 0.0, 0.0, 0.0, 0],
+    ],
+    dtype=np.float32,
+)
+E2E_EXPECTED = np.array(  # y - 64, clipped to the 640x512 frame, best score first
+    [
+        [90.0, 95.0, 110.0, 105.0, np.float32(0.9), 1],  # A
+        [90.0, 95.0, 110.0, 105.0, np.float32(0.8), 0],  # E
+        [615.0, 0.0, 640.0, 6.0, np.float32(0.7), 0],  # B
+        [247.25, 434.625, 253.75, 437.875, np.float32(0.3), 0],  # C
+    ]
+)
+
+
+def _assert_dets(out, expected):
+    assert out.shape == expected.shape
+    np.testing.assert_allclose(out[:, :4], expected[:, :4], atol=1e-4, rtol=0)
+    np.testing.assert_allclose(out[:, 4], expected[:, 4], rtol=1e-7)
+    np.testing.assert_array_equal(out[:, 5], expected[:, 5])
+
+
+@pytest.mark.parametrize("meta", [ULTRA_NMS, ULTRA_E2E, {"stride": "32", "names": NAMES}])
+def test_end2end_layout_letterboxed_boxes_exact(meta):
+    # [1, K, 6] with 2 classes fits only the end-to-end layout, whatever else the metadata says.
+    det = OnnxDetector(constant_model(E2E_ROWS, metadata=meta))
+    assert det.layout == "end2end" and det.nc == 2
+    assert det.names == {0: "airplane", 1: "bird"}
+    _assert_dets(det.detect(frame_640x512()), E2E_EXPECTED)
+    # The threshold and max_det apply; iou_threshold does not (the model did the NMS).
+    low = OnnxDetector(constant_model(E2E_ROWS, metadata=meta), conf_threshold=0.1,
+                       iou_threshold=0.01, max_det=5).detect(frame_640x512())
+    assert len(low) == 5 and low[4, 4] == pytest.approx(0.2)
+    one = OnnxDetector(constant_model(E2E_ROWS, metadata=meta), max_det=1)
+    _assert_dets(one.detect(frame_640x512()), E2E_EXPECTED[:1])
+
+
+def test_one_class_six_columns_by_the_exporters_metadata():
+    # With one class [1, K, 6] fits YOLOv5 (5 + 1) and end-to-end: the exporter's metadata decides.
+    # Read as YOLOv5 these rows have class score 0 (nothing); as end-to-end, two boxes.
+    names = "{0: 'airplane'}"
+    rows = np.array([[90.0, 159.0, 110.0, 169.0, 0.9, 0.0],
+                     [50.0, 100.0, 70.0, 120.0, 0.5, 0.0]], np.float32)
+    expected = np.array([[90.0, 95.0, 110.0, 105.0, np.float32(0.9), 0.0],
+                         [50.0, 36.0, 70.0, 56.0, 0.5, 0.0]])
+    v5_meta = {"stride": "32", "names": names}  # YOLOv5's exporter writes only these
+    v5 = OnnxDetector(constant_model(rows, metadata=v5_meta))
+    assert (v5.layout, v5.nc) == ("yolov5", 1)
+    assert v5.detect(frame_640x512()).shape == (0, 6)
+    for meta in (ULTRA_NMS, ULTRA_E2E, {"author": "Ultralytics"}, {"task": "detect"}):
+        e2e = OnnxDetector(constant_model(rows, metadata={**meta, "names": names}))
+        assert (e2e.layout, e2e.nc) == ("end2end", 1)
+        _assert_dets(e2e.detect(frame_640x512()), expected)
+    forced = OnnxDetector(constant_model(rows, metadata=v5_meta), layout="end2end")
+    _assert_dets(forced.detect(frame_640x512()), expected)
+
+
+@pytest.mark.parametrize(
+    ("shape", "layout"),
+    [((1, 25200, 8), None), ((1, 9, 8400), None), ((1, 300, 9), None), ((1, 25200, 8), "yolov5"),
+     ((1, 9, 8400), "yolov8"), ((1, 300, 7), "end2end")],
+)
+def test_output_that_fits_no_layout_is_refused_naming_its_shape(shape, layout):
+    # Two classes in `names`: YOLOv5 needs [B, N, 7], YOLOv8 [B, 6, N], end-to-end [B, K, 6].
+    model = constant_model(np.zeros(shape, np.float32))
+    dims = str(list(shape))
+    with pytest.raises(ValueError, match=re.escape(dims)):
+        OnnxDetector(model, layout=layout)
+
+
+def test_refusals_of_other_outputs_and_tasks():
+    with pytest.raises(ValueError, match=re.escape("[1, 300]")):
+        _two_dim = helper.make_graph(
+            [helper.make_node("ReduceMean", ["images"], ["output0"], keepdims=0, axes=[1, 3])],
+            "flat", [helper.make_tensor_value_info("images", TensorProto.FLOAT, [1, 3, 300, 64])],
+            [helper.make_tensor_value_info("output0", TensorProto.FLOAT, [1, 300])])
+        m = helper.make_model(_two_dim, opset_imports=[helper.make_opsetid("", 13)])
+        m.ir_version = 9
+        helper.set_model_props(m, {"names": NAMES})
+        OnnxDetector(m.SerializeToString())
+    for meta, what in (({**ULTRA_NMS, "task": "segment"}, "segment"),
+                       ({**ULTRA_NMS, "head": "RTDETRDecoder"}, "RT-DETR")):
+        with pytest.raises(ValueError, match=what):
+            OnnxDetector(constant_model(E2E_ROWS, metadata=meta))
+    # A class column that is no class index (RT-DETR-like scores, or past nc) is not decoded.
+    for bad in (0.5, 2.0, -1.0):
+        rows = E2E_ROWS.copy()
+        rows[2, 5] = bad
+        det = OnnxDetector(constant_model(rows, metadata=ULTRA_NMS))
+        with pytest.raises(ValueError, match="class column"):
+            det.detect(frame_640x512())
+
+
+def test_dynamic_input_size_honours_imgsz_metadata():
+    # 320x320 from the metadata: r = 0.5, the frame becomes 320x256 at rows 32..287.
+    rows = np.array([[45.0, 79.0, 55.0, 85.0, 0.9, 1]], np.float32)
+    meta = {**ULTRA_NMS, "imgsz": "[320, 320]"}
+    dyn = ("batch", 3, "height", "width")
+    det = OnnxDetector(constant_model(rows, input_shape=dyn, metadata=meta))
+    assert det.input_hw == (320, 320) and det.layout == "end2end"
+    _assert_dets(det.detect(frame_640x512()),
+                 np.array([[90.0, 94.0, 110.0, 106.0, np.float32(0.9), 1]]))
+    wide = OnnxDetector(constant_model(rows, input_shape=dyn,
+                                       metadata={**meta, "imgsz": "[256, 320]"}))
+    assert wide.input_hw == (256, 320)  # (H, W): the frame fills it, no padding
+    tensor, lb = wide.preprocess([frame_640x512()])
+    assert tensor.shape[1:] == (3, 256, 320) and (lb.top, lb.left, lb.new_h) == (0, 0, 256)
+    # The caller's imgsz wins; a static input ignores both; no metadata keeps 640 x 640.
+    assert OnnxDetector(constant_model(rows, input_shape=dyn, metadata=meta),
+                        imgsz=640).input_hw == (640, 640)
+    assert OnnxDetector(constant_model(rows, input_shape=(1, 3, 512, 640),
+                                       metadata=meta)).input_hw == (512, 640)
+    no_meta = {k: v for k, v in meta.items() if k != "imgsz"}
+    assert OnnxDetector(constant_model(rows, input_shape=dyn,
+                                       metadata=no_meta)).input_hw == (640, 640)
+    assert parse_imgsz("[640, 480]") == (640, 480) and parse_imgsz("320") == (320, 320)
+    assert parse_imgsz("[0, 640]") is None and parse_imgsz("x") is None
+    assert parse_imgsz(None) is None
 
 
 # ------------------------------------------------------------------ treeline mask and segments

@@ -179,3 +179,133 @@ def test_thresholds_are_configurable():
     f = draw_square(sky(6), size=10)  # smaller than the default min_size of 12
     assert not is_ffc(f)
     assert is_ffc(f, FFCDetector(min_size=8))
+
+
+# ------------------------------------------------------------------ colour videos (green square)
+
+GREEN = (0, 255, 0)  # BGR
+
+
+def _write_video(path, frames, fourcc="mp4v", colour=False):
+    with SegmentWriter(path, fsync=False, fourcc=fourcc, colour=colour) as w:
+        for f in frames:
+            w.write(f)
+
+
+def _decode_bgr(path) -> np.ndarray:
+    import cv2
+
+    cap = cv2.VideoCapture(str(path), cv2.CAP_FFMPEG)
+    out = []
+    while True:
+        ok, f = cap.read()
+        if not ok:
+            break
+        out.append(f)
+    cap.release()
+    return np.stack(out)
+
+
+def _ffc_clip(level=150.0, n=24, pause=(8, 15), colour=True):
+    """A bright sky (where the green square's grey level, ~150 DN, hardly stands out) with an
+    FFC pause: the last live frame frozen with the square, green (BGR) or at grey 150."""
+    import cv2
+
+    rng = np.random.default_rng(11)
+    base = sky(11, level=level)
+    truth = np.zeros(n, bool)
+    truth[pause[0] : pause[1]] = True
+    frames, frozen, live = [], None, base
+    for i in range(n):
+        if truth[i]:
+            if frozen is None:
+                frozen = cv2.cvtColor(live, cv2.COLOR_GRAY2BGR) if colour else live.copy()
+                frozen[10:50, W - 50 : W - 10] = GREEN if colour else 150
+            frames.append(frozen)
+            continue
+        live = np.clip(base + rng.normal(0, 1.5, base.shape), 0, 255).astype(np.uint8)
+        frames.append(live)
+    return frames, truth
+
+
+@pytest.mark.parametrize("fourcc", ["mp4v", "mjpa"])
+def test_colour_video_square_found_by_its_green(tmp_path, fourcc):
+    """A real encoded colour video: the green square is found by colour, and only in the
+    pause, where the grey rule on the same frames (BGR -> grey, square ~150 DN on a ~150 DN
+    sky) finds nothing."""
+    frames, truth = _ffc_clip()
+    path = tmp_path / "colour.mp4"
+    _write_video(path, frames, fourcc, colour=True)
+    bgr = _decode_bgr(path)
+    assert bgr.ndim == 4 and len(bgr) == len(truth)
+    flags, boxes = detect_ffc(bgr)
+    assert flags.tolist() == truth.tolist()
+    np.testing.assert_allclose(boxes[truth], [[590, 10, 630, 50]] * int(truth.sum()), atol=1)
+    grey = np.stack([f for _, f in iter_frames(path)])
+    assert not detect_ffc(grey)[0].any()  # by grey level alone the square is missed
+
+
+def test_grey_video_keeps_the_grey_rule(tmp_path):
+    """A grey video decodes to BGR without colour: the BGR path answers as the grey one."""
+    frames, truth = _ffc_clip(level=90.0, colour=False)
+    frames = [np.where(f == 150, 240, f).astype(np.uint8) for f in frames]  # the grey square
+    path = tmp_path / "grey.mp4"
+    _write_video(path, frames)
+    bgr = _decode_bgr(path)
+    grey = np.stack([f for _, f in iter_frames(path)])
+    assert not FFCDetector().has_colour(bgr[:, :128, -160:]).any()
+    f1, b1 = detect_ffc(bgr)
+    f2, b2 = detect_ffc(grey)
+    assert f1.tolist() == f2.tolist() == truth.tolist()
+    np.testing.assert_array_equal(b1, b2)
+
+
+def test_green_must_be_a_square(tmp_path):
+    """Colour in the corner that is not a filled square (a green ring, a thin bar) is no FFC."""
+    import cv2
+
+    f = cv2.cvtColor(sky(3), cv2.COLOR_GRAY2BGR)
+    ring = f.copy()
+    cv2.rectangle(ring, (590, 10), (629, 49), GREEN, 3)
+    bar = f.copy()
+    bar[10:50, 600:606] = GREEN
+    flags, _ = detect_ffc(np.stack([ring, bar, f]))
+    assert flags.tolist() == [False, False, False]
+
+
+def test_detect_segment_on_colour_and_grey_videos(tmp_path):
+    """The pipeline's segment reader (packaged detector, real onnxruntime) counts the FFC
+    frames of a colour video by colour and of a grey video by grey level."""
+    from dalek_assets.reconstruction.detect_segment import default_model_path, detect_segment
+    from dalek_assets.reconstruction.detector import OnnxDetector
+
+    det = OnnxDetector(default_model_path())
+    frames, truth = _ffc_clip()
+    _write_video(tmp_path / "c.mp4", frames, colour=True)
+    _, s = detect_segment(tmp_path / "c.mp4", det, batch=5)
+    assert s["ffc_frames"] == int(truth.sum()) and s["frames_read"] == len(truth)
+    grey, gtruth = _ffc_clip(level=90.0, colour=False)
+    grey = [np.where(f == 150, 240, f).astype(np.uint8) for f in grey]
+    _write_video(tmp_path / "g.mp4", grey)
+    _, s = detect_segment(tmp_path / "g.mp4", det, batch=5)
+    assert s["ffc_frames"] == int(gtruth.sum())
+
+
+def test_simulator_renders_the_square_in_colour(tmp_path):
+    """``FFCParams(colour_bgr=...)`` writes colour videos whose pauses the recogniser finds by
+    colour; the default stays a grey video (no colour anywhere)."""
+    from dalek_assets.synthetic.archive import simulate_archive
+
+    for colour in (GREEN, None):
+        out = tmp_path / f"arch_{colour is not None}"
+        m = simulate_archive(out, "demo", seed=3, cameras=[1], days=1, segment_seconds=10,
+                             ffc=FFCParams(interval_s=4.0, colour_bgr=colour),
+                             pipeline_inputs=False)
+        rec = next(r for r in m.records if r.fault is None and r.ffc)
+        truth = np.zeros(rec.frames, bool)
+        for first, n in rec.ffc:
+            truth[first : first + n] = True
+        bgr = _decode_bgr(out / rec.path)
+        has = FFCDetector().has_colour(bgr[:, :128, -160:])
+        assert has.tolist() == (truth.tolist() if colour else [False] * rec.frames)
+        assert detect_ffc(bgr)[0].tolist() == truth.tolist()

@@ -154,16 +154,44 @@ def test_zenith_camera_image_down_points_to_its_azimuth():
     assert u > 319.5 + 100 and abs(v - 255.5) < 1e-9
 
 
+# Paper, "The Dalek Infrared Camera Array": 8.7 mm (hemispherical) and 4.9 mm (zenith) lenses on
+# the Boson 640's 12 um pixels (FLIR's datasheet value; the paper does not state the pitch).
+FOCAL_MM = {i: (4.9 if i == 8 else 8.7) for i in IDS}
+PITCH_MM = 0.012
+
+
+@pytest.mark.parametrize("cam_id", IDS)
+def test_intrinsics_are_square_pixels_of_the_papers_lenses(cam_id):
+    """fx = fy = focal length / pitch (725 px, 408.3 px), principal point at the image centre."""
+    K = SITE.camera(cam_id).K
+    assert K[0, 0] == K[1, 1]
+    assert K[0, 0] == pytest.approx(FOCAL_MM[cam_id] / PITCH_MM, rel=1e-12)
+    assert (K[0, 2], K[1, 2]) == (319.5, 255.5)
+    # The radial polynomial increases for every radius (k2 > 9 k1^2 / 20): no fold anywhere.
+    k1, k2 = SITE.camera(cam_id).distortion[:2]
+    assert 20.0 * k2 > 9.0 * k1 * k1 and CAMS[cam_id]._r2_max == float("inf")
+
+
 @pytest.mark.parametrize("cam_id", IDS)
 def test_measured_fov_matches_nominal(cam_id):
-    """Through its distortion, each image spans the nominal FOV (50 x 40, zenith 95 x 72)."""
+    """Through its distortion each image spans the paper's horizontal FOV (50, zenith 95 deg)
+    within 0.001 deg; the vertical FOV follows from square pixels: 40.13 (paper 40) and 72.19
+    (paper 72) deg, so it is held to 0.25 deg of the paper's and 0.01 deg of those values."""
     cam = CAMS[cam_id]
     h, v = cam.measured_fov_deg()
     nominal = SITE.camera(cam_id).fov_deg
-    assert abs(h - nominal[0]) < 0.01 and abs(v - nominal[1]) < 0.01, (h, v, nominal)
+    assert abs(h - nominal[0]) < 1e-3, (h, nominal)
+    assert abs(v - nominal[1]) < 0.25, (v, nominal)
+    assert v == pytest.approx(72.187 if cam_id == 8 else 40.125, abs=0.01)
+    # A pinhole of the same focal length would be narrower: 47.63 / 76.17 deg (the paper's
+    # 50 / 95 deg need the barrel distortion).
+    pinhole = 2 * np.degrees(np.arctan(320.0 / cam.K[0, 0]))
+    assert pinhole == pytest.approx(76.170 if cam_id == 8 else 47.631, abs=1e-3)
     if cam_id in HEMI:
         _, el_bottom = cam.pixel_to_azel(319.5, cam.height - 0.5)
-        assert abs(el_bottom - 10.0) < 0.01  # paper: image bottom = 10 deg above the horizon
+        assert abs(el_bottom - 10.0) < 0.1  # paper: image bottom = 10 deg above the horizon
+    corners = cam.pixel_to_ray([-0.5, 639.5, -0.5, 639.5], [-0.5, 511.5, 511.5, -0.5])
+    assert np.isfinite(corners).all()  # every corner pixel has a ray
 
 
 # ------------------------------------------------------------------ behind the camera, bounds
@@ -365,3 +393,31 @@ def test_site_report_is_json_and_describes_every_camera():
         assert 0.0 <= c["masked_fraction"] <= 1.0
     hemi = [c for c in rep["cameras"] if c["id"] in HEMI]
     assert all(c["masked_fraction"] > 0.02 for c in hemi)
+    for c in rep["cameras"]:
+        K = np.array(c["K"])
+        assert K[0, 0] == K[1, 1]
+        assert c["fov_diagonal_model_deg"] > max(c["fov_model_deg"])
+
+
+def test_sky_coverage_states_the_gaps_of_the_array():
+    """Hemispherical cameras leave gaps at their bottom corners and a ring below the zenith
+    camera's short side; everything else from ~15 deg up is seen at every azimuth."""
+    cov = site_report(SITE)["sky_coverage"]
+    runs = [(r["coverage"], r["el_deg"]) for r in cov["fov"]]
+    assert [k for k, _ in runs] == ["none", "partial", "full", "partial", "full"]
+    (_, none), (_, low), (_, mid), (_, ring), (_, top) = runs
+    assert none[1] == low[0] and 7.0 < low[0] < 9.5  # bottom corners at ~8 deg
+    assert 14.0 < low[1] < 17.0 and 47.0 < ring[0] < 49.0 and 53.0 < ring[1] < 55.0
+    assert top[1] == 90.0
+    # The zenith camera's short half-FOV (36.09 deg) sets the ring's top: 90 - 36.09 = 53.9.
+    _, el = CAMS[8].pixel_to_azel(319.5, -0.5)
+    assert abs(float(el) - ring[1]) <= cov["step_deg"]
+    # Masks hide the trees: clear sky all round starts higher than the image coverage.
+    sky = [r for r in cov["sky"] if r["coverage"] == "full"]
+    assert sky[0]["el_deg"][0] > mid[0]
+    assert (
+        0.8
+        < cov["fraction_of_sky_above_10deg"]["sky"]
+        < cov["fraction_of_sky_above_10deg"]["fov"]
+        < 1.0
+    )

@@ -10,8 +10,14 @@ from pathlib import Path
 import dagster as dg
 import pytest
 
+from dalek_assets.defs import versions
 from dalek_assets.defs.ingest_assets import recording_efficiency, video_segments
-from dalek_assets.defs.resources import ArchiveResource, SiteResource, WarehouseResource
+from dalek_assets.defs.resources import (
+    ArchiveResource,
+    SiteResource,
+    WarehouseResource,
+    default_resources,
+)
 from dalek_assets.ingest.schedule import expected_seconds
 from dalek_assets.warehouse.store import Warehouse
 from tests.conftest import DAY, SITE, build_faulty_day
@@ -55,7 +61,8 @@ def test_bad_files_are_recorded_and_the_partition_succeeds(faulty_archive, tmp_p
         # Lineage on every row, metadata on every materialization.
         _, lin = wh.query("select distinct camera, day, dagster_run_id, code_version "
                           "from video_segments")
-        assert lin == [(1, DAY, result.run_id, "1")]
+        version = versions.asset_code_versions(default_resources())["video_segments"]
+        assert lin == [(1, DAY, result.run_id, version)] and len(version) == 12
         mat = instance.get_latest_materialization_event(
             dg.AssetKey("video_segments")).asset_materialization
         assert mat.partition == key

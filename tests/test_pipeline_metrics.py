@@ -1,9 +1,10 @@
-"""The reconstruction counts of tab:yolo_sort_synthetic on a hand-made video."""
+"""The reconstruction counts of tab:yolo_sort_synthetic on hand-made videos."""
 
 import pandas as pd
 import pytest
 
 from dalek_assets.reconstruction.metrics import pipeline_counts
+from dalek_assets.reconstruction.sort import SortParams
 
 
 def df(rows, cols=("frame", "id", "x", "y", "w", "h")):
@@ -31,6 +32,48 @@ def test_counts_by_hand():
     assert (c.true_reconstructed, c.reconstructed, c.reconstructed_matched) == (1, 2, 1)
     r = c.rates()
     assert r["detection_precision"] == pytest.approx(6 / 7)
-    assert r["efficiency"] == 1.0 and r["purity"] == 0.5 and r["fragmentation"] == 2.0
+    assert r["efficiency"] == 1.0
+    assert r["purity_all_tracks"] == 0.5 and r["fragmentation_all_tracks"] == 2.0
+    # Track 8 has one box: it can never match (a match needs 3), so without it purity is 1.
+    assert c.reconstructed_short == c.reconstructed_warmup == 1  # in SORT's first 3 frames
+    assert c.warmup_on_too_fast == 0  # a false positive, on no true object
+    assert r["purity_matchable_tracks"] == 1.0 and r["fragmentation_matchable_tracks"] == 1.0
     both = c + c
     assert both.videos == 2 and both.rates() == r
+
+
+def test_one_size_filter_warmup_fragments_restarts_and_too_fast_objects():
+    # A (id 1): 8x8 px, 2 px/frame, frames 1-20, not detected in frames 11-12.
+    # B (id 2): 8x8 px, 40 px/frame, frames 1-10: its box scaled by 4 (32 px) does not overlap
+    # the next frame's, so a new SORT track (predicting it at rest) never gets a second hit.
+    a = [(f, 1, 10.0 + 2 * f, 50, 8, 8) for f in range(1, 21)]
+    b = [(f, 2, 40.0 * f, 300, 8, 8) for f in range(1, 11)]
+    gt = df(a + b)
+    # Detection rows: A 0-17 (frames 1-10, 13-20), B 18-27, then a 2x2 px speck 28-32.
+    dets = df([r for r in a if r[0] not in (11, 12)] + b
+              + [(f, -1, 400, 450, 2, 2) for f in range(5, 10)])
+    a_row = {f: i for i, f in enumerate([f for f in range(1, 21) if f not in (11, 12)])}
+    box = {r[0]: r[2:] for r in a}
+    pts = []  # (id, frame, box, det_row)
+    pts += [(1, f, box[f], a_row[f]) for f in range(1, 11)]    # A, frames 1-10
+    pts += [(7, f, box[f], a_row[f]) for f in (14, 15)]        # 2 boxes, lost again: short
+    pts += [(2, f, box[f], a_row[f]) for f in range(16, 21)]   # A again: a restart
+    pts += [(3 + k, k + 1, b[k][2:], 18 + k) for k in range(3)]  # B: warm-up, 1 box each
+    pts += [(6, f, (400, 450, 2, 2), 28 + f - 5) for f in range(5, 10)]  # the speck: 2x2 px
+    tracks = pd.DataFrame([(f, i, *bx, row) for i, f, bx, row in pts],
+                          columns=["frame", "id", "x", "y", "w", "h", "det_row"])
+    c = pipeline_counts(gt, dets, tracks, sort=SortParams())
+    # The speck's track is cut by the same > 3x3 px filter as its detections: not counted.
+    assert c.detections == 28 and c.reconstructed == 6  # tracks 1, 2, 3, 4, 5, 7
+    assert (c.reconstructed_short, c.reconstructed_warmup, c.warmup_on_too_fast) == (4, 3, 3)
+    assert c.reconstructed_matched == 2 and c.true_reconstructed == 1
+    r = c.rates()
+    assert r["purity_all_tracks"] == pytest.approx(2 / 6)
+    assert r["purity_matchable_tracks"] == 1.0
+    assert r["fragmentation_all_tracks"] == 3.0 and r["fragmentation_matchable_tracks"] == 1.0
+    assert r["matching_tracks_per_reconstructed_true"] == 2.0
+    d = c.diagnosis()
+    assert d["short_tracks_after_warmup"] == 1  # track 7
+    assert (d["restarts"], d["restarts_after_a_detection_gap"]) == (1, 1)  # frames 11-12
+    assert (d["true_too_fast"], d["true_missed"], d["missed_too_fast"]) == (1, 1, 1)  # B
+    assert c.matched_detections_untracked == 1 + 7  # A's frame 13, B's frames 4-10

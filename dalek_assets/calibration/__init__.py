@@ -21,7 +21,7 @@ from .geodesy import (
     local_frame,
     site_frame,
 )
-from .report import camera_report, site_report
+from .report import camera_report, site_report, sky_coverage
 from .rotation import (
     orientation_delta_deg,
     orientation_from_rotation,
@@ -65,6 +65,7 @@ __all__ = [
     "site_cameras",
     "site_frame",
     "site_report",
+    "sky_coverage",
     "world_to_camera_rotation",
     "write_masks",
 ]

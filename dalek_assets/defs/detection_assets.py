@@ -1,39 +1,26 @@
 """Detection assets (camera x day): YOLO-style detections of every readable segment, and a
-per-segment summary (frames read, FFC frames, decode errors)."""
-
-from pathlib import Path
+per-segment summary (frames read, FFC frames, decode errors, the model and its sha256)."""
 
 import dagster as dg
 
 from dalek_assets.calibration.camera import site_cameras
+from dalek_assets.defs.checks import RunChecks, partition_check_specs
 from dalek_assets.defs.ingest_assets import video_segments
-from dalek_assets.defs.metadata import lineage, materialize_result
+from dalek_assets.defs.metadata import PartitionWrites, input_versions, lineage
 from dalek_assets.defs.partitions import camera_day_partitions, split_camera_day
-from dalek_assets.defs.resources import ArchiveResource, SiteResource, WarehouseResource
+from dalek_assets.defs.resources import (
+    ArchiveResource,
+    DetectorResource,
+    SiteResource,
+    WarehouseResource,
+)
+from dalek_assets.defs.versions import file_sha256
+from dalek_assets.ingest.schedule import local_day_bounds
 from dalek_assets.reconstruction.camera_day_detections import detect_camera_day
-from dalek_assets.reconstruction.detect_segment import default_model_path
 from dalek_assets.reconstruction.detection_plots import detection_figure, markdown_image
-from dalek_assets.reconstruction.detector import OnnxDetector
+from dalek_assets.warehouse.validation import detection_segments_problems, detections_problems
 
-
-class DetectorResource(dg.ConfigurableResource):
-    """The detector: any YOLOv5/YOLOv8-layout ONNX file (empty = the packaged model)."""
-
-    model_path: str = ""
-    conf_threshold: float | None = None  # None: the model's own (metadata), else YOLOv5's 0.25
-    iou_threshold: float = 0.45
-    batch_size: int = 4
-
-    def path(self) -> Path:
-        return Path(self.model_path) if self.model_path else default_model_path()
-
-    def load(self) -> OnnxDetector:
-        path = self.path()
-        if not path.is_file():
-            raise dg.Failure(f"no detector model at {path}: run `dalek train-detector` or set "
-                             "the detector resource's model_path to a YOLOv5 ONNX export")
-        return OnnxDetector(path, conf_threshold=self.conf_threshold,
-                            iou_threshold=self.iou_threshold, batch_size=self.batch_size)
+__all__ = ["DetectorResource", "detections"]
 
 
 @dg.multi_asset(
@@ -42,38 +29,49 @@ class DetectorResource(dg.ConfigurableResource):
                      description="One row per detection: frame, time, box, score, class, "
                                  "treeline-masked and FFC flags."),
         dg.AssetSpec("detection_segments", deps=[video_segments], kinds={"parquet"},
-                     description="Per segment: frames read, FFC frames, decode errors."),
+                     description="Per segment: frames read, FFC frames, decode errors, the "
+                                 "model file and its sha256."),
     ],
+    check_specs=partition_check_specs("detections", "detection_segments"),
     partitions_def=camera_day_partitions,
     group_name="reconstruction",
-    code_version="1",
 )
 def detections(context: dg.AssetExecutionContext, site: SiteResource, archive: ArchiveResource,
                warehouse: WarehouseResource, detector: DetectorResource):
     cfg, wh, lin = site.load(), warehouse.get(), lineage(context)
-    model = detector.load()
+    det_writes = PartitionWrites(context, "detections", lin.code_version)
+    seg_writes = PartitionWrites(context, "detection_segments", lin.code_version)
+    model, model_path = detector.load(), detector.path()
+    model_sha = file_sha256(model_path)
     cameras = site_cameras(cfg)
-    det_results, seg_results, figures = [], [], []
+    det_checks, seg_checks = RunChecks("detections"), RunChecks("detection_segments")
+    figures = []
     stats = {"frames_read": 0, "ffc_frames": 0, "decode_errors": 0}
     for key in context.partition_keys:
         camera, day = split_camera_day(key)
         partition = {"camera": camera, "day": day}
         segments = wh.read_partition("video_segments", partition)
         det, summary = detect_camera_day(segments, archive.path, model, cameras[camera].mask,
-                                         camera, day, detector.path().name)
+                                         camera, day, model_path.name, model_sha)
         for k in stats:
             stats[k] += int(summary[k].sum())
         for row in summary[summary["error"] != ""].itertuples():
             context.log.warning(f"camera {camera} {day}: {row.segment}: {row.error}")
-        det_results.append(wh.write_partition("detections", det, partition, lin))
-        seg_results.append(wh.write_partition("detection_segments", summary, partition, lin))
+        inputs = input_versions(wh, partition, "video_segments")
+        det_writes.add(key, wh.write_partition("detections", det, partition, lin, inputs=inputs))
+        seg_writes.add(key, wh.write_partition("detection_segments", summary, partition, lin,
+                                               inputs=inputs))
+        cam = cfg.camera(camera)
+        ok = segments.loc[segments["status"] == "ok", "file_name"]
+        det_checks.add(wh, key, partition, detections_problems(
+            wh.read_partition("detections", partition), camera, day, cam.width, cam.height,
+            *local_day_bounds(day, cfg.tz), segments=ok))
+        seg_checks.add(wh, key, partition, detection_segments_problems(
+            wh.read_partition("detection_segments", partition), model_sha))
         figures.append(markdown_image(
             detection_figure(det, cfg.timezone, title=f"camera {camera}, {day}"),
             f"detections camera {camera} {day}"))
-    det_mr = materialize_result(det_results, lin.code_version,
-                                plots=dg.MetadataValue.md("\n\n".join(figures)), **stats)
-    seg_mr = materialize_result(seg_results, lin.code_version, **stats)
-    yield dg.MaterializeResult(asset_key="detections", metadata=det_mr.metadata,
-                               data_version=det_mr.data_version)
-    yield dg.MaterializeResult(asset_key="detection_segments", metadata=seg_mr.metadata,
-                               data_version=seg_mr.data_version)
+    model_meta = {"model": model_path.name, "model_sha256": model_sha}
+    yield det_writes.result(det_checks.results(), **stats, **model_meta,
+                            plots=dg.MetadataValue.md("\n\n".join(figures)))
+    yield seg_writes.result(seg_checks.results(), **stats, **model_meta)

@@ -1,19 +1,40 @@
-"""Dagster metadata of a warehouse write: row count, schema, path, data and code version."""
+"""Dagster metadata of warehouse writes: row count, schema, path, data and code version — one set
+per partition, also when a run covers several partitions."""
 
 from __future__ import annotations
+
+import time
 
 import dagster as dg
 import pyarrow as pa
 
-from dalek_assets.warehouse.store import Lineage, WriteResult
+from dalek_assets.warehouse.store import Lineage, Warehouse, WriteResult
 
 
 def lineage(context: dg.AssetExecutionContext) -> Lineage:
     """Run id and the asset's code version (a multi-asset's outputs share one), stamped on
-    every row it writes."""
+    every row it writes. An asset used outside the code location (no version on its
+    definition) gets the version derived from the run's own resources, never a blank."""
     versions = context.assets_def.code_versions_by_key
     key = next(iter(sorted(context.selected_asset_keys)))
-    return Lineage(run_id=context.run.run_id, code_version=versions.get(key) or "unversioned")
+    version = versions.get(key)
+    if not version:
+        from dalek_assets.defs.resources import default_resources
+        from dalek_assets.defs.versions import asset_code_versions
+
+        resources = default_resources()
+        for name in ("site", "detector", "tracker"):
+            if hasattr(context.resources, name):
+                resources[name] = getattr(context.resources, name)
+        version = asset_code_versions(resources)[key.to_user_string()]
+    return Lineage(run_id=context.run.run_id, code_version=version)
+
+
+def input_versions(wh: Warehouse, partition: dict, *tables: str) -> dict[str, str]:
+    """Current data version of each upstream partition, recorded in the partition built from
+    them (what the ``inputs_unchanged`` checks compare later)."""
+    infos = {t: wh.partition_info(t, partition) for t in tables}
+    return {t: info["data_version"] for t, info in infos.items() if info}
 
 
 def table_schema(schema: pa.Schema) -> dg.TableSchema:
@@ -33,21 +54,50 @@ def write_metadata(result: WriteResult, code_version: str, **extra) -> dict:
     }
 
 
-def materialize_result(results: list[WriteResult], code_version: str, **extra):
-    """One MaterializeResult for the run's partition(s); a range run reports their sum."""
-    if len(results) == 1:
-        only = results[0]
+class PartitionWrites:
+    """The partitions one run of an asset wrote, reported to Dagster partition by partition.
+
+    A one-partition run (what UI backfills and schedules launch) returns the partition's content
+    hash as its Dagster data version. A run over several partitions cannot give each its own
+    data version through the public API (Dagster stamps one per output), so each partition's
+    row count, path and data version go into that partition's own metadata
+    (``add_asset_metadata(partition_key=...)``) and the run's result carries the totals.
+    """
+
+    def __init__(self, context: dg.AssetExecutionContext, asset: str, code_version: str):
+        self.context, self.asset, self.code_version = context, asset, code_version
+        self.results: list[WriteResult] = []
+        self.started = time.perf_counter()
+
+    def add(self, partition_key: str, result: WriteResult, **extra) -> None:
+        self.results.append(result)
+        if len(self.context.partition_keys) > 1:
+            self.context.add_asset_metadata(
+                write_metadata(result, self.code_version, **extra),
+                asset_key=dg.AssetKey(self.asset), partition_key=partition_key,
+            )
+
+    def result(self, check_results=(), **extra) -> dg.MaterializeResult:
+        """The run's MaterializeResult; ``compute_s`` is the asset body's wall time (what the
+        orchestration-overhead benchmark subtracts from the run's)."""
+        check_results = list(check_results)
+        extra = {"compute_s": round(time.perf_counter() - self.started, 3),
+                 "view_pending": any(getattr(r, "view_pending", False) for r in self.results),
+                 **extra}
+        if len(self.results) == 1:
+            only = self.results[0]
+            return dg.MaterializeResult(
+                asset_key=self.asset, check_results=check_results,
+                metadata=write_metadata(only, self.code_version, **extra),
+                data_version=dg.DataVersion(only.data_version),
+            )
         return dg.MaterializeResult(
-            metadata=write_metadata(only, code_version, **extra),
-            data_version=dg.DataVersion(only.data_version),
+            asset_key=self.asset, check_results=check_results,
+            metadata={
+                "dagster/row_count": sum(r.row_count for r in self.results),
+                "dagster/column_schema": table_schema(self.results[0].schema),
+                "partitions_written": len(self.results),
+                "code_version": self.code_version,
+                **extra,
+            },
         )
-    return dg.MaterializeResult(
-        metadata={
-            "dagster/row_count": sum(r.row_count for r in results),
-            "dagster/column_schema": table_schema(results[0].schema),
-            "partitions_written": len(results),
-            "paths": dg.MetadataValue.json([str(r.path) for r in results]),
-            "code_version": code_version,
-            **extra,
-        }
-    )

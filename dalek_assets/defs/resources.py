@@ -1,17 +1,38 @@
-"""Resources: which site file, which raw archive and which warehouse a run uses."""
+"""Resources: which site file, which raw archive, which warehouse, which detector and which SORT
+parameters a run uses.
 
+A deployment configures them without code through environment variables, read by Dagster as
+``dg.EnvVar`` when a run starts (and shown as such under *Deployment > Resources* in the UI):
+``DALEK_SITE``, ``DALEK_ARCHIVE``, ``DALEK_WAREHOUSE`` and ``DALEK_DETECTOR_MODEL``. The code
+location only asks whether a variable is set, to choose between the variable and the project's
+default (``data/archive``, ``data/warehouse`` in the repository, the packaged site file and
+model); the value itself is never captured when the code is imported.
+"""
 
+from __future__ import annotations
+
+import os
 from pathlib import Path
 
 import dagster as dg
 
-from dalek_assets.paths import default_archive, default_warehouse
-from dalek_assets.site import SiteConfig, load_site
+from dalek_assets.paths import (
+    ARCHIVE_ENV_VAR,
+    WAREHOUSE_ENV_VAR,
+    default_archive,
+    default_warehouse,
+)
+from dalek_assets.reconstruction.detect_segment import default_model_path
+from dalek_assets.reconstruction.detector import OnnxDetector
+from dalek_assets.reconstruction.sort import SortParams
+from dalek_assets.site import SITE_ENV_VAR, SiteConfig, load_site
 from dalek_assets.warehouse.store import Warehouse
+
+DETECTOR_ENV_VAR = "DALEK_DETECTOR_MODEL"
 
 
 class SiteResource(dg.ConfigurableResource):
-    """The site configuration; empty ``path`` means ``$DALEK_SITE`` or the packaged default."""
+    """The site configuration file; empty ``path`` means the packaged default."""
 
     path: str = ""
 
@@ -38,9 +59,55 @@ class WarehouseResource(dg.ConfigurableResource):
         return Warehouse(self.root)
 
 
+class DetectorResource(dg.ConfigurableResource):
+    """The detector: any YOLO-layout ONNX file (empty = the packaged model)."""
+
+    model_path: str = ""
+    conf_threshold: float | None = None  # None: the model's own (metadata), else YOLOv5's 0.25
+    iou_threshold: float = 0.45
+    batch_size: int = 4
+
+    def path(self) -> Path:
+        return Path(self.model_path) if self.model_path else default_model_path()
+
+    def load(self) -> OnnxDetector:
+        path = self.path()
+        if not path.is_file():
+            raise dg.Failure(f"no detector model at {path}: run `dalek train-detector` or set "
+                             f"{DETECTOR_ENV_VAR} / the detector resource's model_path to a "
+                             "YOLO ONNX export")
+        return OnnxDetector(path, conf_threshold=self.conf_threshold,
+                            iou_threshold=self.iou_threshold, batch_size=self.batch_size)
+
+
+class TrackerResource(dg.ConfigurableResource):
+    """SORT parameters; defaults are the paper's (max_age 100, min_hits 3, IoU 0.3, scale 4)."""
+
+    max_age: int = 100
+    min_hits: int = 3
+    iou_threshold: float = 0.3
+    scale_factor: float = 4.0
+
+    def params(self) -> SortParams:
+        return SortParams(self.max_age, self.min_hits, self.iou_threshold, self.scale_factor)
+
+
+def _env_or(name: str, default: str) -> str | dg.EnvVar:
+    """``dg.EnvVar(name)`` where the variable is set (resolved by Dagster at run time)."""
+    return dg.EnvVar(name) if os.environ.get(name) else default
+
+
 def default_resources() -> dict[str, dg.ConfigurableResource]:
     return {
-        "site": SiteResource(),
-        "archive": ArchiveResource(root=str(default_archive())),
-        "warehouse": WarehouseResource(root=str(default_warehouse())),
+        "site": SiteResource(path=_env_or(SITE_ENV_VAR, "")),
+        "archive": ArchiveResource(root=_env_or(ARCHIVE_ENV_VAR, str(default_archive()))),
+        "warehouse": WarehouseResource(root=_env_or(WAREHOUSE_ENV_VAR,
+                                                    str(default_warehouse()))),
+        "detector": DetectorResource(model_path=_env_or(DETECTOR_ENV_VAR, "")),
+        "tracker": TrackerResource(),
     }
+
+
+def resolved(value) -> str:
+    """The value a resource field will have at run time (an ``EnvVar`` read now)."""
+    return value.get_value("") if isinstance(value, dg.EnvVar) else value

@@ -5,18 +5,17 @@ from datetime import timedelta
 
 import dagster as dg
 
-from dalek_assets.defs.detection_assets import detections
-from dalek_assets.defs.ingest_assets import recording_efficiency, video_segments
 from dalek_assets.defs.partitions import camera_day_key, camera_partitions
-from dalek_assets.defs.tracking_assets import tracks, trajectories
 from dalek_assets.site import load_site
+
+CAMERA_DAY_ASSETS = ("video_segments", "recording_efficiency", "detections",
+                     "detection_segments", "tracks", "trajectories")
 
 camera_day_job = dg.define_asset_job(
     "camera_day_job",
-    selection=dg.AssetSelection.assets(
-        video_segments, recording_efficiency, detections, tracks, trajectories
-    ),
-    description="Every camera-day asset of one camera and one local day.",
+    selection=dg.AssetSelection.assets(*CAMERA_DAY_ASSETS),
+    description="Every camera-day asset of one camera and one local day, in one process.",
+    executor_def=dg.in_process_executor,
 )
 
 

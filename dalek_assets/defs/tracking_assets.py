@@ -4,75 +4,82 @@ reconstructed trajectory."""
 import dagster as dg
 
 from dalek_assets.calibration.camera import site_cameras
-from dalek_assets.defs.metadata import lineage, materialize_result
+from dalek_assets.defs.checks import RunChecks, partition_check_specs
+from dalek_assets.defs.metadata import PartitionWrites, input_versions, lineage
 from dalek_assets.defs.partitions import camera_day_partitions, split_camera_day
-from dalek_assets.defs.resources import SiteResource, WarehouseResource
+from dalek_assets.defs.resources import SiteResource, TrackerResource, WarehouseResource
+from dalek_assets.ids import in_block
 from dalek_assets.ingest.schedule import local_day_bounds
-from dalek_assets.reconstruction.sort import SortParams
 from dalek_assets.reconstruction.tracking import track_camera_day
 from dalek_assets.reconstruction.trajectories import summarize_tracks
+from dalek_assets.warehouse.validation import tracks_problems, trajectories_problems
 
-
-class TrackerResource(dg.ConfigurableResource):
-    """SORT parameters; defaults are the paper's (max_age 100, min_hits 3, IoU 0.3, scale 4)."""
-
-    max_age: int = 100
-    min_hits: int = 3
-    iou_threshold: float = 0.3
-    scale_factor: float = 4.0
-
-    def params(self) -> SortParams:
-        return SortParams(self.max_age, self.min_hits, self.iou_threshold, self.scale_factor)
+__all__ = ["TrackerResource", "tracks", "trajectories"]
 
 
 @dg.asset(
     deps=[dg.AssetKey("detections"), dg.AssetKey("video_segments")],
     partitions_def=camera_day_partitions,
     group_name="reconstruction",
-    code_version="1",
     kinds={"parquet"},
+    check_specs=partition_check_specs("tracks"),
 )
 def tracks(context: dg.AssetExecutionContext, site: SiteResource, warehouse: WarehouseResource,
-           tracker: TrackerResource) -> dg.MaterializeResult:
+           tracker: TrackerResource):
     """A row per track point: track id (unique in the warehouse), frame on the camera-day clock,
-    time, box and the detection it came from. Treeline-masked detections are not tracked."""
+    time, box and the detection it came from. Every detection is tracked, treeline-masked ones
+    too (the point keeps `masked`; the paper masks after tracking); FFC-frame ones are not."""
     cfg, wh, lin = site.load(), warehouse.get(), lineage(context)
-    results = []
+    writes = PartitionWrites(context, "tracks", lin.code_version)
+    checks = RunChecks("tracks")
     for key in context.partition_keys:
         camera, day = split_camera_day(key)
         partition = {"camera": camera, "day": day}
         segs = wh.read_partition("video_segments", partition)
         segs = segs[segs["status"] == "ok"]
         det = wh.read_partition("detections", partition)
-        det = det[~det["masked"]]
+        all_ids = det["detection_id"]
         points = track_camera_day(det, segs, camera, day, local_day_bounds(day, cfg.tz)[0],
                                   cfg.archive.fps, tracker.params())
-        points["source"] = str(wh.partition_path("detections", partition))
-        results.append(wh.write_partition("tracks", points, partition, lin))
-    return materialize_result(results, lin.code_version)
+        if len(points) and not in_block(points["track_id"], camera, day).all():
+            raise dg.Failure(f"camera {camera} {day}: more tracks than the camera-day's id block "
+                             "holds; their ids would collide with the next day's. Not written.")
+        points["source"] = wh.source_of("detections", partition)
+        writes.add(key, wh.write_partition(
+            "tracks", points, partition, lin,
+            inputs=input_versions(wh, partition, "detections", "video_segments")))
+        cam = cfg.camera(camera)
+        checks.add(wh, key, partition, tracks_problems(
+            wh.read_partition("tracks", partition), camera, day, cam.width, cam.height,
+            *local_day_bounds(day, cfg.tz), detection_ids=all_ids))
+    return writes.result(checks.results())
 
 
 @dg.asset(
     deps=[tracks],
     partitions_def=camera_day_partitions,
     group_name="reconstruction",
-    code_version="1",
     kinds={"parquet"},
+    check_specs=partition_check_specs("trajectories"),
 )
 def trajectories(context: dg.AssetExecutionContext, site: SiteResource,
-                 warehouse: WarehouseResource) -> dg.MaterializeResult:
-    """A row per track: points, start/end, duration, path length, start-to-end distance, mean
-    apparent speed (px/s and deg/s through the camera model), mean box area (px^2 and deg^2)."""
+                 warehouse: WarehouseResource):
+    """A row per track: points and sky points (outside the treeline mask), start/end,
+    duration, path length and start-to-end distance over all points and over the sky points
+    (px and deg), mean apparent speed (px/s and deg/s through the camera model), mean box area
+    (px^2 and deg^2)."""
     cfg, wh, lin = site.load(), warehouse.get(), lineage(context)
     models = site_cameras(cfg)
-    results = []
+    writes = PartitionWrites(context, "trajectories", lin.code_version)
+    checks = RunChecks("trajectories")
     for key in context.partition_keys:
         camera, day = split_camera_day(key)
         partition = {"camera": camera, "day": day}
-        summary = summarize_tracks(wh.read_partition("tracks", partition), models[camera])
-        summary["source"] = str(wh.partition_path("tracks", partition))
-        results.append(wh.write_partition("trajectories", summary, partition, lin))
-    return materialize_result(results, lin.code_version)
-
-
-
+        points = wh.read_partition("tracks", partition)
+        summary = summarize_tracks(points, models[camera])
+        summary["source"] = wh.source_of("tracks", partition)
+        writes.add(key, wh.write_partition("trajectories", summary, partition, lin,
+                                           inputs=input_versions(wh, partition, "tracks")))
+        checks.add(wh, key, partition, trajectories_problems(
+            wh.read_partition("trajectories", partition), points["track_id"].unique()))
+    return writes.result(checks.results())

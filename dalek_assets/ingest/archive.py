@@ -207,6 +207,11 @@ def _day_dirs(root: Path, pattern: str, camera: int, day: date) -> list[Path]:
     return [d] if d.is_dir() else []
 
 
+def day_folders(root: str | Path, pattern: str, camera: int, day: date) -> list[Path]:
+    """The existing folders that hold ``camera``'s segments of local ``day`` (may be none)."""
+    return _day_dirs(Path(root), pattern, camera, day)
+
+
 def list_segments(
     root: str | Path, pattern: str, camera: int, day: date, tz: tzinfo | None = None
 ) -> list[SegmentFile]:

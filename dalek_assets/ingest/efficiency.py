@@ -25,6 +25,8 @@ COLUMNS = [
     "recorded_in_schedule_s",
     "expected_s",
     "efficiency",
+    "status",
+    "reason",
     "source",
 ]
 
@@ -39,9 +41,14 @@ def _overlap_s(starts: pd.Series, ends: pd.Series, windows) -> float:
 
 
 def recording_efficiency(
-    segments: pd.DataFrame, site: SiteConfig, camera: int, day: date, source: str
+    segments: pd.DataFrame, site: SiteConfig, camera: int, day: date, source: str,
+    status: tuple[str, str] = ("recorded", ""),
 ) -> pd.DataFrame:
-    """One row: recorded / expected duration of ``camera`` on local ``day``."""
+    """One row: recorded / expected duration of ``camera`` on local ``day``.
+
+    ``status``: (status, reason) of the day's footage (:func:`dalek_assets.ingest.catalog.
+    day_status`), so a camera down all day reads efficiency 0 *with* the reason, not just 0.
+    """
     windows = expected_windows(site, camera, day)
     expected = sum((b - a).total_seconds() for a, b in windows)
     ok = segments[segments["status"] == "ok"]
@@ -57,6 +64,8 @@ def recording_efficiency(
             "recorded_in_schedule_s": [in_schedule],
             "expected_s": [expected],
             "efficiency": [recorded / expected if expected > 0 else float("nan")],
+            "status": [status[0]],
+            "reason": [status[1]],
             "source": [source],
         },
         columns=COLUMNS,

@@ -12,10 +12,9 @@ from __future__ import annotations
 from datetime import date
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 
-from dalek_assets.ids import camera_day_id_base
+from dalek_assets.ids import camera_day_ids
 from dalek_assets.reconstruction.detect_segment import DETECTION_COLUMNS, detect_segment
 from dalek_assets.reconstruction.detector import OnnxDetector
 
@@ -24,8 +23,12 @@ SUMMARY_KEYS = ("frames_expected", "frames_read", "ffc_frames", "ffc_dropped", "
 
 
 def detect_camera_day(segments: pd.DataFrame, archive_root: Path, detector: OnnxDetector,
-                      mask, camera: int, day: date, model_name: str):
-    """(detections, per-segment summary) DataFrames of one camera-day."""
+                      mask, camera: int, day: date, model_name: str, model_sha256: str = ""):
+    """(detections, per-segment summary) DataFrames of one camera-day.
+
+    ``model_name`` and ``model_sha256`` identify the model in the summary: a name alone does not
+    tell two trainings of ``detector.onnx`` apart.
+    """
     ok = segments[segments["status"] == "ok"].sort_values("start_utc")
     dets, summaries = [], []
     for seg in ok.itertuples():
@@ -45,10 +48,11 @@ def detect_camera_day(segments: pd.DataFrame, archive_root: Path, detector: Onnx
         dets.append(df)
         summaries.append({"segment": seg.file_name, "start_utc": seg.start_utc,
                           **{k: int(summary.get(k, 0)) for k in SUMMARY_KEYS},
-                          "error": error, "model": model_name, "source": seg.source})
+                          "error": error, "model": model_name, "model_sha256": model_sha256,
+                          "source": seg.source})
     det = pd.concat(dets, ignore_index=True) if dets else pd.DataFrame(
         columns=[*DETECTION_COLUMNS, "segment", "timestamp", "source"])
-    det.insert(0, "detection_id", camera_day_id_base(camera, day) + np.arange(1, len(det) + 1))
+    det.insert(0, "detection_id", camera_day_ids(camera, day, len(det)))
     summary = pd.DataFrame(summaries, columns=["segment", "start_utc", *SUMMARY_KEYS, "error",
-                                               "model", "source"])
+                                               "model", "model_sha256", "source"])
     return det, summary

@@ -10,7 +10,10 @@ does not grow with the segment's length, and per batch:
 * runs the :class:`~dalek_assets.reconstruction.detector.OnnxDetector`;
 * recognises FFC frames from the image (:mod:`~dalek_assets.reconstruction.ffc`) and drops every
   detection overlapping the FFC square in them (never reported); the rows of an FFC frame that
-  survive carry ``ffc=True``;
+  survive carry ``ffc=True``. The decoder's BGR frame is kept for that (only its top-right
+  search region): a colour video's square is recognised by its green, a grey video's by grey
+  level; the detector always runs on the grey frame (``cv2.COLOR_BGR2GRAY``, as
+  :func:`~dalek_assets.ingest.probe.iter_frames` gives it);
 * flags ``masked`` detections, whose box covers at least one treeline pixel, in O(1) per box
   with a summed-area table of the mask; they stay in the table (the asset stores them,
   downstream stages ignore them).
@@ -30,10 +33,9 @@ import cv2
 import numpy as np
 import pandas as pd
 
-from dalek_assets.ingest.probe import iter_frames
 from dalek_assets.mot import write_mot
 from dalek_assets.reconstruction.detector import OnnxDetector
-from dalek_assets.reconstruction.ffc import FFCDetector, detect_ffc, drop_ffc_detections
+from dalek_assets.reconstruction.ffc import FFCDetector, drop_ffc_detections
 
 __all__ = [
     "DEFAULT_MODEL_PATH",
@@ -89,6 +91,25 @@ def _empty_frame() -> pd.DataFrame:
                       "masked": bool, "ffc": bool})
 
 
+def _iter_decoded(path: Path):
+    """Yield ``(index, grey HxW, decoded frame)``: :func:`~dalek_assets.ingest.probe.iter_frames`
+    (same grey frames, same errors) that also hands out the decoder's BGR frame."""
+    cap = cv2.VideoCapture(str(path), cv2.CAP_FFMPEG)
+    try:
+        if not cap.isOpened():
+            raise ValueError(f"{path}: cannot be opened as a video")
+        index = 0
+        while True:
+            ok, frame = cap.read()
+            if not ok:
+                return
+            grey = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY) if frame.ndim == 3 else frame
+            yield index, grey, frame
+            index += 1
+    finally:
+        cap.release()
+
+
 def _frame_count(path: Path) -> int | None:
     cap = cv2.VideoCapture(str(path), cv2.CAP_FFMPEG)
     try:
@@ -124,7 +145,9 @@ def detect_segment(
         raise ValueError(f"batch must be >= 1, got {batch}")
     tmask = None if mask is None else mask if isinstance(mask, TreelineMask) else TreelineMask(mask)
     expected = _frame_count(path)
-    stream = iter_frames(path)
+    ffc = ffc or FFCDetector()
+    stream = _iter_decoded(path)
+    crops: np.ndarray | None = None  # the FFC search regions of the batch, as decoded
     parts: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # (frame idx, det, ffc flag)
     buf: np.ndarray | None = None
     index = np.zeros(B, dtype=np.int64)
@@ -150,23 +173,26 @@ def detect_segment(
                 done = True
                 break
             first = False
-            i, frame = item
+            i, frame, raw = item
             if buf is None:
                 buf = np.empty((B, *frame.shape), dtype=np.uint8)
                 if tmask is not None and tmask.shape != frame.shape[:2]:
                     raise ValueError(f"mask is {tmask.shape}, frames are {frame.shape[:2]}")
-            elif frame.shape != buf.shape[1:]:
+                rh, rw = ffc._crop_bounds(*frame.shape[:2])
+                crops = np.empty((B, rh, rw, *raw.shape[2:]), dtype=np.uint8)
+            elif frame.shape != buf.shape[1:] or raw.shape[2:] != crops.shape[3:]:
                 errors += 1  # the stream changed size: treat as a decode failure
                 done = True
                 break
             buf[n] = frame
+            crops[n] = raw[:rh, raw.shape[1] - rw :]
             index[n] = i
             n += 1
         if n == 0:
             break
         frames = buf[:n]
         dets = detector.detect_batch(frames)
-        flags, boxes = detect_ffc(frames, ffc)
+        flags, boxes = ffc.detect_region(crops[:n], frames.shape[2])
         n_read += n
         n_ffc += int(flags.sum())
         for k in range(n):

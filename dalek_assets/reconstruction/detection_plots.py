@@ -9,13 +9,14 @@ import io
 
 import numpy as np
 import pandas as pd
-from matplotlib.figure import Figure
 
 
 def detection_figure(det: pd.DataFrame, tz: str, width: int = 640, height: int = 512,
                      title: str = "") -> bytes:
     """PNG bytes of the four panels for one camera-day (unmasked detections)."""
     d = det[~det["masked"].astype(bool)] if len(det) else det
+    from matplotlib.figure import Figure  # lazily: 0.6 s of every run worker's start
+
     fig = Figure(figsize=(16, 3.6))
     axes = fig.subplots(1, 4)
     ax = axes[0]

@@ -1,21 +1,41 @@
-"""YOLOv5-compatible ONNX object detector: letterbox, inference, decoding and per-class NMS.
+"""YOLO ONNX object detector: letterbox, inference, decoding and per-class NMS.
 
 Paper, "Reconstruction of Aerial Objects Using YOLOv5 and SORT": YOLOv5 marks detections on each
-frame individually. :class:`OnnxDetector` runs any YOLOv5 ONNX export with onnxruntime on the CPU:
+frame individually. :class:`OnnxDetector` runs a YOLOv5, YOLOv8-style or end-to-end ONNX export
+with onnxruntime on the CPU, and refuses an output it cannot decode rather than guess:
 
 * input: the session's first input (named ``images`` by the exporters; the name is read from the
   session), ``[B, 3, H, W]`` float32 RGB scaled by 1/255. Grey 8-bit frames are replicated to the
   three channels; 3-channel frames are taken as OpenCV's BGR and swapped to RGB.
-* output: the session's first output, either YOLOv5's ``[B, N, 5 + nc]`` rows of
-  ``(cx, cy, w, h, objectness, class scores...)`` or YOLOv8's ``[B, 4 + nc, N]`` (no objectness;
-  confidence = the best class score), both in input pixels with the sigmoid and the grid decoding
-  already in the graph. The layout is read from the output shape, ``nc`` from the ``names``
-  metadata (YOLOv5 writes a Python dict literal, ``"{0: 'airplane'}"``, parsed with
-  :func:`ast.literal_eval`; classes without a name become ``class_<i>``).
-* confidence = objectness x class score (YOLOv5's ``non_max_suppression``: candidates need
-  objectness > ``conf_threshold`` first, then the best class's product > ``conf_threshold``;
-  one label per box), then NMS per class (IoU > ``iou_threshold`` suppresses the lower score),
-  at most ``max_det`` boxes per image.
+* output: the session's first output, in one of three layouts (:data:`LAYOUTS`), all in
+  letterboxed input pixels with the sigmoid and the grid decoding already in the graph:
+
+  - ``yolov5``: ``[B, N, 5 + nc]`` rows of ``(cx, cy, w, h, objectness, class scores...)``;
+  - ``yolov8``: ``[B, 4 + nc, N]`` (ultralytics' raw export: no objectness, confidence = the
+    best class score);
+  - ``end2end``: ``[B, K, 6]`` rows of ``(x1, y1, x2, y2, score, class)``, already NMS-ed:
+    ultralytics' ``nms=True`` export and the NMS-free end-to-end heads (YOLOv10, YOLO26).
+
+  ``nc`` comes from the ``names`` metadata (a Python dict literal, ``"{0: 'airplane'}"``,
+  parsed with :func:`ast.literal_eval`; classes without a name become ``class_<i>``). The layout
+  is the one the output shape fits for that ``nc``; an output whose shape fits none is refused
+  (``ValueError`` naming the shape), never decoded with another class count. One ambiguity is
+  left: with a single class, ``[B, K, 6]`` fits both YOLOv5 and end-to-end. Ultralytics'
+  metadata settles it (``end2end: True``, ``args`` with ``'nms': True``, or ``author:
+  Ultralytics``/a ``task`` key: ultralytics never exports the YOLOv5 layout); without it, it is
+  YOLOv5 (whose exporter writes only ``stride``/``names``), and ``layout=`` overrides. Non-detect
+  ultralytics tasks (``task`` other than ``detect``) and RT-DETR (``head: RTDETRDecoder``:
+  normalised boxes) are refused. Without ``names`` the layout is guessed from the shape as
+  before (the attribute axis is the short one).
+* yolov5/yolov8: confidence = objectness x class score (YOLOv5's ``non_max_suppression``:
+  candidates need objectness > ``conf_threshold`` first, then the best class's product >
+  ``conf_threshold``; one label per box), then NMS per class (IoU > ``iou_threshold``
+  suppresses the lower score), at most ``max_det`` boxes per image. end2end: rows with score >
+  ``conf_threshold``, best first, at most ``max_det``, no further NMS; a class column that is not
+  whole class indices in ``[0, nc)`` is refused (it is not this layout).
+* input size: a static one is the model's; a dynamic one is the caller's ``imgsz`` if given,
+  else ultralytics' ``imgsz`` metadata (``"[640, 640]"``, H and W), else 640 x 640, rounded up
+  to the stride.
 
 Letterbox (YOLOv5's with ``auto=False``, ``scaleFill=False``): scale ``r = min(H/h, W/w)``, the
 resized image is ``round(w r) x round(h r)`` (Python ``round``, cv2 INTER_LINEAR), padded with
@@ -51,12 +71,13 @@ __all__ = [
     "OnnxDetector",
     "letterbox_params",
     "nms",
+    "parse_imgsz",
     "parse_names",
     "parse_stride",
 ]
 
-LAYOUTS = ("yolov5", "yolov8")
-DEFAULT_IMGSZ = (640, 640)  # (H, W) for a model with a dynamic input size
+LAYOUTS = ("yolov5", "yolov8", "end2end")
+DEFAULT_IMGSZ = (640, 640)  # (H, W) for a model with a dynamic input size and no imgsz metadata
 PAD_VALUE = 114
 DEFAULT_CONF = 0.25  # YOLOv5's detect.py
 _MAX_NMS = 30000  # candidates kept (highest confidence first) before NMS, as YOLOv5
@@ -114,6 +135,39 @@ def parse_stride(text: str | None, default: int = 32) -> int:
         return int(value)
     except (TypeError, ValueError):
         return default
+
+
+def parse_imgsz(text: str | None) -> tuple[int, int] | None:
+    """``(H, W)`` from ultralytics' ``imgsz`` metadata (``"[640, 640]"``, or ``"640"``);
+    None when absent or unreadable."""
+    if not text:
+        return None
+    try:
+        value = ast.literal_eval(text)
+    except (ValueError, SyntaxError, MemoryError, RecursionError):
+        return None
+    if isinstance(value, int):
+        value = (value, value)
+    if (not isinstance(value, list | tuple) or len(value) != 2
+            or not all(isinstance(v, int) and v > 0 for v in value)):
+        return None
+    return int(value[0]), int(value[1])
+
+
+def _literal(text: str | None):
+    try:
+        return ast.literal_eval(text) if text else None
+    except (ValueError, SyntaxError, MemoryError, RecursionError):
+        return None
+
+
+def _layout_hints(meta: dict[str, str]) -> tuple[bool, bool]:
+    """(ultralytics export, end-to-end/NMS output) from ultralytics' export metadata."""
+    args = _literal(meta.get("args"))
+    e2e = (str(meta.get("end2end", "")).strip() == "True"
+           or (isinstance(args, dict) and args.get("nms") is True))
+    ultra = meta.get("author") == "Ultralytics" or "task" in meta
+    return ultra or e2e, e2e
 
 
 @dataclass(frozen=True)
@@ -197,9 +251,10 @@ class OnnxDetector:
     """A YOLOv5 (or YOLOv8-layout) ONNX export run with onnxruntime on the CPU.
 
     ``model``: a path or the serialised bytes. ``imgsz`` ``(H, W)`` (or one int) is used only when
-    the model's input size is dynamic; ``batch_size`` only when its batch is dynamic (a static
-    batch is taken from the model). ``intra_op_num_threads=None`` uses every core.
-    ``layout`` (``"yolov5"``/``"yolov8"``) overrides the detection from the output shape.
+    the model's input size is dynamic (default: the model's ``imgsz`` metadata, else 640 x 640);
+    ``batch_size`` only when its batch is dynamic (a static batch is taken from the model).
+    ``intra_op_num_threads=None`` uses every core. ``layout`` (one of :data:`LAYOUTS`) overrides
+    the choice from the output shape (the class count must still fit it).
 
     :meth:`detect_batch` returns, per frame, a ``(k, 6)`` float64 array of
     ``x1, y1, x2, y2, score, class`` in original-frame pixels, best score first.
@@ -212,7 +267,7 @@ class OnnxDetector:
         conf_threshold: float | None = None,
         iou_threshold: float = 0.45,
         max_det: int = 300,
-        imgsz: int | tuple[int, int] = DEFAULT_IMGSZ,
+        imgsz: int | tuple[int, int] | None = None,
         batch_size: int = 4,
         intra_op_num_threads: int | None = None,
         layout: str | None = None,
@@ -245,6 +300,13 @@ class OnnxDetector:
             else float(conf_threshold)
         )
         self.stride: int = parse_stride(meta.get("stride"))
+        task, head = meta.get("task"), meta.get("head")
+        if task is not None and task != "detect":
+            raise ValueError(f"model task {task!r}: only detection outputs are decoded")
+        if head == "RTDETRDecoder":
+            raise ValueError("RT-DETR exports (normalised boxes) are not decoded")
+        if imgsz is None:
+            imgsz = parse_imgsz(meta.get("imgsz")) or DEFAULT_IMGSZ
         if isinstance(imgsz, int):
             imgsz = (imgsz, imgsz)
         s = self.stride  # a dynamic size is rounded up to a multiple of the stride, as YOLOv5
@@ -260,6 +322,7 @@ class OnnxDetector:
 
         named = parse_names(meta.get("names"))
         self._nc_meta = (max(named) + 1) if named else None
+        self._ultralytics, self._end2end_hint = _layout_hints(self.metadata)
         self._layout_override = layout
         self.layout: str | None = None
         self.nc: int | None = None
@@ -270,34 +333,67 @@ class OnnxDetector:
 
     # ------------------------------------------------------------------ layout and metadata
 
+    def _no_fit(self, shape: Sequence, nc: int | None) -> str:
+        """The refusal: the shape, the class count and the layouts it was checked against."""
+        if nc is None:
+            return (f"model output {list(shape)} fits no layout: YOLOv5 [B, N, 5+nc], "
+                    f"YOLOv8 [B, 4+nc, N] or end-to-end [B, K, 6]")
+        return (f"model output {list(shape)} fits no layout for the {nc} classes of its `names` "
+                f"metadata: YOLOv5 [B, N, {5 + nc}], YOLOv8 [B, {4 + nc}, N] or end-to-end "
+                f"[B, K, 6]")
+
+    def _pick_layout(self, d1: int | None, d2: int | None, shape: Sequence) -> str | None:
+        """The layout the output's static dims fit for the ``names`` class count (None: decide
+        on the first run, from the actual output); see the module docstring."""
+        nc = self._nc_meta
+        if nc is None:
+            if d2 == 6 and self._ultralytics:
+                return "end2end"  # ultralytics exports no YOLOv5 layout
+            if d1 is None and d2 is None:
+                return None
+            if d1 is not None and d2 is not None:  # the attribute axis is the short one
+                return "yolov5" if (d2 <= d1 and d2 >= 6) or d1 < 5 else "yolov8"
+            return "yolov5" if d2 is not None else "yolov8"
+        fits = [name for name, ok in (("yolov5", d2 == 5 + nc), ("yolov8", d1 == 4 + nc),
+                                      ("end2end", d2 == 6)) if ok]
+        if len(fits) > 1 and self._ultralytics:
+            fits = [f for f in fits if f != "yolov5"]
+        if len(fits) > 1 and "end2end" in fits:
+            fits = ["end2end"] if self._end2end_hint else [f for f in fits if f != "end2end"]
+        if len(fits) > 1:  # YOLOv5 and YOLOv8 both fit: the attribute axis is the short one
+            return "yolov5" if d2 <= d1 else "yolov8"
+        if fits:
+            return fits[0]
+        if d1 is None or d2 is None:
+            return None
+        raise ValueError(self._no_fit(shape, nc))
+
     def _resolve_layout(self, shape: Sequence) -> None:
-        """Pick YOLOv5 ``[B, N, 5+nc]`` or YOLOv8 ``[B, 4+nc, N]`` from the output shape."""
+        """Pick the output's layout (:data:`LAYOUTS`) from its shape and the class count."""
         if len(shape) != 3:
-            raise ValueError(f"model output must be [B, N, 5+nc] or [B, 4+nc, N], got {shape}")
+            raise ValueError(self._no_fit(shape, self._nc_meta))
         d1, d2 = _static(shape[1]), _static(shape[2])
         nc = self._nc_meta
-        layout = self._layout_override
-        if layout is None and d1 is None and d2 is None:
-            return  # decided on the first run, from the actual output
+        layout = self._layout_override or self._pick_layout(d1, d2, shape)
         if layout is None:
-            v5 = nc is not None and d2 == 5 + nc
-            v8 = nc is not None and d1 == 4 + nc
-            if v5 != v8:
-                layout = "yolov5" if v5 else "yolov8"
-            elif d1 is not None and d2 is not None:  # the attribute axis is the short one
-                layout = "yolov5" if (d2 <= d1 and d2 >= 6) or d1 < 5 else "yolov8"
-            else:
-                layout = "yolov5" if d2 is not None else "yolov8"
-        attrs = d2 if layout == "yolov5" else d1
-        if attrs is not None:
+            return
+        attrs = d1 if layout == "yolov8" else d2
+        if attrs is None:
+            return  # decided on the first run, from the actual output
+        if layout == "end2end":
+            if attrs != 6:
+                raise ValueError(f"model output {list(shape)} is not the end-to-end layout "
+                                 f"[B, K, 6] (x1, y1, x2, y2, score, class)")
+        else:
             nc_out = attrs - (5 if layout == "yolov5" else 4)
             if nc_out < 1:
-                raise ValueError(f"output {shape} has no class scores for layout {layout}")
+                raise ValueError(f"output {list(shape)} has no class scores for layout {layout}")
+            if nc is not None and nc_out != nc:
+                raise ValueError(self._no_fit(shape, nc))
             nc = nc_out
-        if nc is None:
-            return
         self.layout, self.nc = layout, nc
-        self.names = parse_names(self.metadata.get("names"), nc)
+        if nc is not None:
+            self.names = parse_names(self.metadata.get("names"), nc)
 
     # ------------------------------------------------------------------------- preprocessing
 
@@ -395,8 +491,10 @@ class OnnxDetector:
     # ------------------------------------------------------------------------ postprocessing
 
     def postprocess(self, pred: np.ndarray, lb: Letterbox) -> np.ndarray:
-        """One image's raw output (``[N, 5+nc]`` or ``[4+nc, N]``) -> ``(k, 6)`` detections."""
+        """One image's raw output (``[N, 5+nc]``, ``[4+nc, N]`` or ``[K, 6]``) -> ``(k, 6)``."""
         conf_thr = self.conf_threshold
+        if self.layout == "end2end":
+            return self._postprocess_end2end(pred, lb)
         if self.layout == "yolov5":
             cand = pred[pred[:, 4] > conf_thr]
             if not len(cand):
@@ -432,6 +530,25 @@ class OnnxDetector:
         det[:, :4] = boxes[keep]
         det[:, 4] = conf[keep]
         det[:, 5] = cls[keep]
+        lb.to_original(det)
+        return det
+
+    def _postprocess_end2end(self, pred: np.ndarray, lb: Letterbox) -> np.ndarray:
+        """``[K, 6]`` x1, y1, x2, y2, score, class rows, already NMS-ed by the model: threshold,
+        best first, at most ``max_det``, mapped back through the letterbox."""
+        det = pred[pred[:, 4] > self.conf_threshold].astype(np.float64)
+        if not len(det):
+            return _EMPTY.copy()
+        cls = det[:, 5]
+        nc = self.nc
+        if (not np.all(np.isfinite(cls)) or np.any(cls != np.round(cls)) or cls.min() < 0
+                or (nc is not None and cls.max() >= nc)):
+            raise ValueError(
+                f"end-to-end output: class column {np.unique(cls)[:5].tolist()} is not class "
+                f"indices in [0, {nc if nc is not None else 'nc'}); this output is not "
+                f"[x1, y1, x2, y2, score, class]")
+        order = np.argsort(-det[:, 4], kind="stable")[: self.max_det]
+        det = det[order]
         lb.to_original(det)
         return det
 

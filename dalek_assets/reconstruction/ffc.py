@@ -23,6 +23,16 @@ Recognition, in the top-right search region (a quarter of the frame each way by 
    of the ring just outside it that lies in the image (two at least) differs from the interior
    by ``min_contrast`` DN.
 
+Colour videos (paper: the square is *green*): when the frames are BGR and the search region
+holds colour (``min_size`` pixels whose channels spread by more than ``chroma_tol`` DN), the
+square is found by colour instead: the pixels where green dominates, G - max(B, R) >=
+``min_green`` DN, whose rows and columns of at least ``min_size`` such pixels span a square
+(``min_size``..``max_size`` px, aspect <= ``max_aspect``) filled to ``min_uniform_fraction``.
+In grey, the paper's green renders to ~150 DN, no more than ~30 DN from a bright sky, which
+is why the grey rule alone is not enough there. Grey frames, and BGR frames without colour in
+the region (a grey video decoded as BGR), keep the grey rule above, on the grey levels of
+``cv2.COLOR_BGR2GRAY`` (what the detector sees), so grey videos give the same answer as before.
+
 :func:`drop_ffc_detections` removes the detections overlapping the square of an FFC frame.
 """
 
@@ -31,6 +41,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 __all__ = ["FFCDetector", "detect_ffc", "drop_ffc_detections", "ffc_box", "is_ffc"]
@@ -53,6 +64,8 @@ class FFCDetector:
     max_aspect: float = 1.3
     ring: int = 3
     max_candidates: int = 32
+    min_green: float = 40.0
+    chroma_tol: float = 12.0
 
     def _crop_bounds(self, h: int, w: int) -> tuple[int, int]:
         rh = max(int(round(h * self.region[0])), self.min_size + 2)
@@ -130,31 +143,87 @@ class FFCDetector:
             return False
         return all(abs(float(np.median(s)) - level) >= self.min_contrast for s in sides)
 
+    def verify_colour(self, crop_bgr: np.ndarray) -> tuple[float, float, float, float] | None:
+        """The green square's box (x1, y1, x2, y2) in crop pixels (edge convention) or None:
+        the longest runs of rows and of columns holding ``min_size`` green-dominant pixels."""
+        c = crop_bgr.astype(np.int16)
+        green = (c[..., 1] - np.maximum(c[..., 0], c[..., 2])) >= self.min_green
+        cols = _longest_run(green.sum(axis=0) >= self.min_size)
+        rows = _longest_run(green.sum(axis=1) >= self.min_size)
+        if cols is None or rows is None:
+            return None
+        (x0, x1), (y0, y1) = cols, rows
+        bw, bh = x1 - x0, y1 - y0
+        if not (self.min_size <= min(bw, bh) and max(bw, bh) <= self.max_size):
+            return None
+        if max(bw, bh) > self.max_aspect * min(bw, bh):
+            return None
+        inner = green[y0 + 2 : y1 - 2, x0 + 2 : x1 - 2]
+        if inner.size < 4 or inner.mean() < self.min_uniform_fraction:
+            return None
+        return float(x0), float(y0), float(x1), float(y1)
+
+    def has_colour(self, crops_bgr: np.ndarray) -> np.ndarray:
+        """bool (B,): the region of each BGR crop holds colour (not a grey frame as BGR)."""
+        c = crops_bgr
+        spread = c.max(axis=3).astype(np.int16) - c.min(axis=3)
+        # Half a smallest square: the codec's chroma ghost after a pause (~40 px) is not colour.
+        return (spread > self.chroma_tol).sum(axis=(1, 2)) >= self.min_size * self.min_size // 2
+
     def detect(
         self, frames: Sequence[np.ndarray] | np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
-        """``(is_ffc bool (B,), boxes float (B, 4))`` for grey frames of one size; a box is
-        (x1, y1, x2, y2) in frame pixels (edge convention: column c spans [c, c+1)), NaN when
-        the frame is not an FFC frame."""
+        """``(is_ffc bool (B,), boxes float (B, 4))`` for frames of one size, grey (B, H, W) or
+        BGR (B, H, W, 3); a box is (x1, y1, x2, y2) in frame pixels (edge convention: column c
+        spans [c, c+1)), NaN when the frame is not an FFC frame."""
         n = len(frames)
-        flags = np.zeros(n, dtype=bool)
-        boxes = np.full((n, 4), np.nan)
         if n == 0:
-            return flags, boxes
+            return np.zeros(0, dtype=bool), np.full((0, 4), np.nan)
         h, w = np.asarray(frames[0]).shape[:2]
         rh, rw = self._crop_bounds(h, w)
         if isinstance(frames, np.ndarray):
             crops = frames[:, :rh, w - rw :]
         else:
             crops = np.stack([np.asarray(f)[:rh, w - rw :] for f in frames])
-        if crops.ndim == 4:  # colour frames: the screen works on grey levels
-            crops = crops.mean(axis=3).astype(np.uint8)
-        for i in np.flatnonzero(self.screen(crops)):
-            box = self.verify(crops[i])
+        return self.detect_region(crops, w)
+
+    def detect_region(self, crops: np.ndarray, width: int) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`detect` on the top-right search regions alone, grey (B, rh, rw) or BGR
+        (B, rh, rw, 3), cut from frames ``width`` px wide (what a streaming caller keeps)."""
+        n = len(crops)
+        flags = np.zeros(n, dtype=bool)
+        boxes = np.full((n, 4), np.nan)
+        if n == 0:
+            return flags, boxes
+        rw = crops.shape[2]
+        if crops.ndim == 4:  # BGR: colour frames by colour, the others by grey level
+            colour = self.has_colour(crops)
+            grey = np.stack([cv2.cvtColor(np.ascontiguousarray(c), cv2.COLOR_BGR2GRAY)
+                             for c in crops])
+        else:
+            colour, grey = np.zeros(n, dtype=bool), crops
+        for i in np.flatnonzero(colour):
+            box = self.verify_colour(crops[i])
             if box is not None:
                 flags[i] = True
-                boxes[i] = (box[0] + w - rw, box[1], box[2] + w - rw, box[3])
+                boxes[i] = (box[0] + width - rw, box[1], box[2] + width - rw, box[3])
+        screened = self.screen(grey) & ~colour
+        for i in np.flatnonzero(screened):
+            box = self.verify(grey[i])
+            if box is not None:
+                flags[i] = True
+                boxes[i] = (box[0] + width - rw, box[1], box[2] + width - rw, box[3])
         return flags, boxes
+
+
+def _longest_run(ok: np.ndarray) -> tuple[int, int] | None:
+    """(start, end) of the longest run of True (end exclusive), or None."""
+    idx = np.flatnonzero(ok)
+    if idx.size == 0:
+        return None
+    runs = np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1)
+    best = max(runs, key=len)
+    return int(best[0]), int(best[-1]) + 1
 
 
 def _edges(counts: np.ndarray, min_len: int) -> list[int]:

@@ -30,7 +30,7 @@ import numpy as np
 import pandas as pd
 from scipy.optimize import linear_sum_assignment
 
-from dalek_assets.reconstruction.sort import iou_matrix
+from dalek_assets.reconstruction.sort import SortParams, iou_matrix, scale_boxes
 
 
 def xywh_to_xyxy(df: pd.DataFrame) -> np.ndarray:
@@ -224,7 +224,8 @@ def combine(metrics: list[TrackingMetrics]) -> TrackingMetrics:
 @dataclass(frozen=True)
 class PipelineCounts:
     """Detection + reconstruction counts of table ``tab:yolo_sort_synthetic`` for one video
-    (section "Evaluation Using a Synthetic Dataset"); add them up with ``+``."""
+    (section "Evaluation Using a Synthetic Dataset"), plus the counts that say why trajectories
+    are lost or split (see :func:`pipeline_counts`); add them up with ``+``."""
 
     true_boxes: int = 0
     detections: int = 0
@@ -238,12 +239,31 @@ class PipelineCounts:
     reconstructed: int = 0
     reconstructed_matched: int = 0
     videos: int = 0
+    # Why: reconstructed tracks ...
+    reconstructed_short: int = 0
+    reconstructed_warmup: int = 0
+    warmup_on_too_fast: int = 0
+    unmatched_long_on_truth: int = 0
+    matched_pairs: int = 0
+    restarts_after_gap: int = 0
+    # ... and true trajectories.
+    true_too_fast: int = 0
+    missed_too_fast: int = 0
+    missed_short: int = 0
 
     def __add__(self, other: PipelineCounts) -> PipelineCounts:
         return PipelineCounts(**{k: getattr(self, k) + getattr(other, k)
                                  for k in self.__dataclass_fields__})
 
+    @property
+    def matchable(self) -> int:
+        """Reconstructed tracks with enough boxes to match (>= min_matched_boxes)."""
+        return self.reconstructed - self.reconstructed_short
+
     def rates(self) -> dict[str, float]:
+        """The table's fractions. Purity and fragmentation twice: over every reconstructed
+        track, and over the matchable ones (a track of fewer boxes than a match needs can never
+        match, so counting it only measures SORT's short output)."""
         return {
             "detection_precision": _ratio(self.matched_detections, self.detections),
             "detection_recall": _ratio(self.matched_true_boxes, self.true_boxes),
@@ -254,33 +274,100 @@ class PipelineCounts:
             "true_trajectories_with_a_matched_box_but_no_trajectory": _ratio(
                 self.true_with_match_untracked, self.true_trajectories),
             "efficiency": _ratio(self.true_reconstructed, self.true_trajectories),
-            "purity": _ratio(self.reconstructed_matched, self.reconstructed),
-            "fragmentation": _ratio(self.reconstructed, self.true_trajectories),
+            "purity_all_tracks": _ratio(self.reconstructed_matched, self.reconstructed),
+            "purity_matchable_tracks": _ratio(self.reconstructed_matched, self.matchable),
+            "fragmentation_all_tracks": _ratio(self.reconstructed, self.true_trajectories),
+            "fragmentation_matchable_tracks": _ratio(self.matchable, self.true_trajectories),
+            "matching_tracks_per_reconstructed_true": _ratio(
+                self.matched_pairs, self.true_reconstructed),
+        }
+
+    def diagnosis(self) -> dict[str, int]:
+        """Where the reconstructed tracks and the missed true trajectories come from (counts)."""
+        restarts = self.matched_pairs - self.true_reconstructed
+        return {
+            "reconstructed_tracks": self.reconstructed,
+            "short_tracks": self.reconstructed_short,
+            "short_tracks_in_warmup": self.reconstructed_warmup,
+            "short_tracks_in_warmup_on_too_fast_truth": self.warmup_on_too_fast,
+            "short_tracks_after_warmup": self.reconstructed_short - self.reconstructed_warmup,
+            "matchable_tracks": self.matchable,
+            "matched_tracks": self.reconstructed_matched,
+            "unmatched_matchable_tracks": self.matchable - self.reconstructed_matched,
+            "unmatched_matchable_tracks_on_truth": self.unmatched_long_on_truth,
+            "restarts": restarts,
+            "restarts_after_a_detection_gap": self.restarts_after_gap,
+            "restarts_detected_throughout": restarts - self.restarts_after_gap,
+            "true_trajectories": self.true_trajectories,
+            "true_too_fast": self.true_too_fast,
+            "true_missed": self.true_trajectories - self.true_reconstructed,
+            "missed_too_fast": self.missed_too_fast,
+            "missed_short": self.missed_short,
+            "missed_other": (self.true_trajectories - self.true_reconstructed
+                             - self.missed_too_fast - self.missed_short),
         }
 
 
+def _step_iou(boxes: np.ndarray) -> np.ndarray:
+    """IoU of each (x1, y1, x2, y2) box with the next one (n - 1 values)."""
+    a, b = boxes[:-1], boxes[1:]
+    iw = np.clip(np.minimum(a[:, 2], b[:, 2]) - np.maximum(a[:, 0], b[:, 0]), 0, None)
+    ih = np.clip(np.minimum(a[:, 3], b[:, 3]) - np.maximum(a[:, 1], b[:, 1]), 0, None)
+    inter = iw * ih
+    area = lambda x: (x[:, 2] - x[:, 0]) * (x[:, 3] - x[:, 1])  # noqa: E731
+    return inter / (area(a) + area(b) - inter)
+
+
 def pipeline_counts(gt: pd.DataFrame, dets: pd.DataFrame, tracks: pd.DataFrame,
-                    iou: float = 0.1, min_side: float = 3.0,
-                    min_matched_boxes: int = 3) -> PipelineCounts:
+                    iou: float = 0.1, min_side: float = 3.0, min_matched_boxes: int = 3,
+                    sort: SortParams | None = None) -> PipelineCounts:
     """Counts of the paper's YOLOv5 + SORT evaluation for one video.
 
-    Only boxes larger than ``min_side`` x ``min_side`` px count, for truth and detections alike.
+    One size filter for all three: only boxes larger than ``min_side`` x ``min_side`` px count,
+    true boxes, detections and track boxes alike (the paper keeps boxes larger than 3x3 px of
+    labels and detections; a track box is a box too, and a track of tiny boxes can match no
+    kept true box). A *reconstructed trajectory* is a track with at least one box left.
+
     A true box and a detection match when IoU > ``iou`` (one-to-one per frame). A detection is
-    "in a trajectory" when a track point came from it (``tracks.det_row``, the row position in
-    ``dets``). A true and a reconstructed trajectory match when at least ``min_matched_boxes``
-    of the trajectory's boxes match the true trajectory's boxes at IoU > ``iou``; a true
-    trajectory may match several fragments (efficiency), a fragment counts once (purity).
+    "in a trajectory" when a kept track point came from it (``tracks.det_row``, the row position
+    in ``dets``). A true and a reconstructed trajectory match when at least
+    ``min_matched_boxes`` of the trajectory's boxes match the true trajectory's boxes at IoU >
+    ``iou``; a true trajectory may match several tracks (efficiency), a track counts once
+    (purity). Tracks of fewer boxes (*short*) can never match: purity and fragmentation are
+    given over all tracks and over the others (:meth:`PipelineCounts.rates`).
+
+    The diagnosis, with ``sort`` the tracker's parameters and ``tracks`` its output from frame 1
+    on (as :func:`~dalek_assets.reconstruction.tracking.track_mot_detections` gives it):
+
+    * *warm-up* short tracks: all their boxes lie in the first ``min_hits`` frames, where SORT
+      reports every track, confirmed or not; *on too-fast truth* when their first box matches a
+      box of a too-fast true trajectory (below);
+    * *restarts*: the second and later tracks matching one true trajectory (in order of their
+      first box); *after a detection gap* when, in some frame between the previous track's last
+      box and this one's first, the object has no matched detection;
+    * *unmatched on truth*: matchable tracks that match nothing though most of their points came
+      from detections matched to a true box (the track's own box lagging the object);
+    * *too fast*: true trajectories whose consecutive boxes, scaled by ``scale_factor``, overlap
+      at a median IoU below ``iou_threshold``. A new SORT track predicts its object at rest, so
+      its next detection does not associate and it is never confirmed;
+    * *missed short*: missed true trajectories (not too fast) with fewer than ``min_hits +
+      min_matched_boxes`` boxes: past the warm-up, SORT reports a track from its
+      (min_hits + 1)-th hit, so they cannot show a matching track.
     """
+    sort = sort or SortParams()
     big = lambda df: (df["w"] > min_side) & (df["h"] > min_side)  # noqa: E731
     gt = gt[big(gt)]
     if "conf" in gt.columns:
         gt = gt[gt["conf"] != 0]
     det_ok = big(dets).to_numpy()
     dets = dets.assign(_row=np.arange(len(dets)))[det_ok]
+    if len(tracks):
+        tracks = tracks[big(tracks)]
     tracked_rows = set(tracks["det_row"].astype(int)) if len(tracks) else set()
 
     matched_det, matched_gt = set(), set()
-    gt_of_det = {}
+    gt_of_det: dict[int, int] = {}
+    detected: dict[int, set] = {}  # true id -> frames with a matched detection
     dets_by_f = {f: g for f, g in dets.groupby("frame")}
     for frame, g in gt.groupby("frame"):
         d = dets_by_f.get(frame)
@@ -290,10 +377,11 @@ def pipeline_counts(gt: pd.DataFrame, dets: pd.DataFrame, tracks: pd.DataFrame,
         r, c = linear_sum_assignment(-m)
         for i, j in zip(r, c, strict=True):
             if m[i, j] > iou:
-                row = int(d["_row"].iloc[j])
+                row, tid = int(d["_row"].iloc[j]), int(g["id"].iloc[i])
                 matched_det.add(row)
                 matched_gt.add(g.index[i])
-                gt_of_det[row] = int(g["id"].iloc[i])
+                gt_of_det[row] = tid
+                detected.setdefault(tid, set()).add(int(frame))
 
     true_ids = set(gt["id"])
     with_match = set(gt_of_det.values())
@@ -311,6 +399,47 @@ def pipeline_counts(gt: pd.DataFrame, dets: pd.DataFrame, tracks: pd.DataFrame,
             key = (int(h["id"].iloc[i]), int(g["id"].iloc[j]))
             pair_counts[key] = pair_counts.get(key, 0) + 1
     good = {k for k, n in pair_counts.items() if n >= min_matched_boxes}
+    matched_tracks = {h for h, _ in good}
+    reconstructed_true = {t for _, t in good}
+
+    # Diagnosis of the true trajectories ...
+    too_fast, missed_fast, missed_short = set(), 0, 0
+    for true_id, g in gt.groupby("id"):
+        g = g.sort_values("frame")
+        step = np.diff(g["frame"].to_numpy()) == 1
+        if step.any():
+            ious = _step_iou(scale_boxes(xywh_to_xyxy(g), sort.scale_factor))[step]
+            if np.median(ious) < sort.iou_threshold:
+                too_fast.add(true_id)
+        if true_id in reconstructed_true:
+            continue
+        if true_id in too_fast:
+            missed_fast += 1
+        elif len(g) < sort.min_hits + min_matched_boxes:
+            missed_short += 1
+
+    # ... and of the tracks.
+    short = warmup = warmup_fast = on_truth = after_gap = 0
+    fast_gt = gt[gt["id"].isin(too_fast)]
+    span: dict[int, tuple[int, int]] = {}
+    for tid, h in tracks.groupby("id") if len(tracks) else []:
+        frames = h["frame"].to_numpy(np.int64)
+        span[int(tid)] = (int(frames.min()), int(frames.max()))
+        if len(h) < min_matched_boxes:
+            short += 1
+            if frames.max() <= sort.min_hits:
+                warmup += 1
+                g = fast_gt[fast_gt["frame"] == frames[0]]
+                warmup_fast += bool(len(g)) and bool(
+                    (iou_matrix(xywh_to_xyxy(h.iloc[:1]), xywh_to_xyxy(g)) > iou).any())
+        elif int(tid) not in matched_tracks:
+            on_truth += int(h["det_row"].astype(int).isin(gt_of_det).mean() > 0.5)
+    for true_id in reconstructed_true:
+        spans = sorted(span[h] for h, t in good if t == true_id)
+        seen = detected.get(true_id, set())
+        for (_, prev_last), (first, _) in zip(spans[:-1], spans[1:], strict=True):
+            after_gap += any(f not in seen for f in range(prev_last + 1, first))
+
     n_tracks = int(tracks["id"].nunique()) if len(tracks) else 0
     return PipelineCounts(
         true_boxes=len(gt), detections=int(det_ok.sum()), matched_true_boxes=len(matched_gt),
@@ -318,6 +447,10 @@ def pipeline_counts(gt: pd.DataFrame, dets: pd.DataFrame, tracks: pd.DataFrame,
         matched_detections_untracked=len(matched_det - tracked_rows),
         true_trajectories=len(true_ids), true_with_match=len(with_match),
         true_with_match_untracked=len(with_match - with_tracked_match),
-        true_reconstructed=len({t for _, t in good}), reconstructed=n_tracks,
-        reconstructed_matched=len({h for h, _ in good}), videos=1,
+        true_reconstructed=len(reconstructed_true), reconstructed=n_tracks,
+        reconstructed_matched=len(matched_tracks), videos=1,
+        reconstructed_short=short, reconstructed_warmup=warmup, warmup_on_too_fast=warmup_fast,
+        unmatched_long_on_truth=on_truth, matched_pairs=len(good),
+        restarts_after_gap=after_gap, true_too_fast=len(too_fast),
+        missed_too_fast=missed_fast, missed_short=missed_short,
     )

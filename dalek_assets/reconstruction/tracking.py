@@ -6,6 +6,23 @@ consecutive segments are numbered on one clock (frames since local midnight at t
 frames without detections are still tracker steps, and a recording gap of ``g`` frames is bridged
 by ``g`` empty steps while ``g <= max_age`` — a longer gap ends every track, as SORT itself would.
 
+What is tracked, as the paper does it (section "Toy Outlier Search": the census "filter[s] out the
+data points from reconstructed trajectories that intersect with the masked area" — the mask is
+applied to trajectories, after tracking):
+
+* every detection is a SORT input, treeline-masked ones too; each track point keeps the
+  ``masked`` flag of the detection that updated it, so :mod:`.trajectories` can give both the
+  full and the sky-only figures. An object skimming the treeline keeps feeding its filter,
+  where dropping those detections first would leave SORT coasting blind (and, past the gap, its
+  output rule hiding the track for min_hits frames);
+* detections on FFC frames are not: a flat-field correction closes the shutter and "interrupts
+  the recordings" (section "The Dalek Infrared Camera Array"), so the camera is blind and a frame
+  under the FFC square is no new look at the sky (the simulator repeats the last live frame, and
+  such still copies made a 4-point "trajectory" moving 0.002 px). An FFC frame is still a tracker
+  step, with no detections: the sky moves on during it, and the constant-velocity prediction has
+  to count those frames to meet the object where it is when the image returns, as for a short
+  recording gap (the simulator's FFC lasts 5-10 frames, well under max_age).
+
 Track ids are unique in the warehouse (:mod:`dalek_assets.ids`): e.g. 1202401150000042 is the
 42nd track of camera 1 on 2024-01-15.
 """
@@ -22,8 +39,11 @@ from dalek_assets.reconstruction.sort import Sort, SortParams
 
 TRACK_POINT_COLUMNS = [
     "track_id", "frame", "segment", "frame_index", "timestamp", "x1", "y1", "x2", "y2",
-    "detection_id",
+    "detection_id", "masked",
 ]
+#: Columns :func:`track_camera_day` needs in its detections.
+DETECTION_COLUMNS = ["segment", "frame_index", "timestamp", "x1", "y1", "x2", "y2",
+                     "detection_id", "masked", "ffc"]
 
 
 def global_frames(start_utc: pd.Series, frame_index: pd.Series, day_start: datetime,
@@ -45,16 +65,22 @@ def track_camera_day(
     """Track points of one camera-day.
 
     ``segments``: the day's readable segments (``file_name``, ``start_utc``, ``frame_count``).
-    ``detections``: ``segment`` (file name), ``frame_index`` (0-based in the segment),
-    ``timestamp``, ``x1, y1, x2, y2`` and ``detection_id``.
+    ``detections``: all the day's detections, :data:`DETECTION_COLUMNS`: ``segment`` (file
+    name), ``frame_index`` (0-based in the segment), ``timestamp``, ``x1, y1, x2, y2``,
+    ``detection_id``, ``masked`` (kept on the track points) and ``ffc`` (those rows are not
+    tracked; their frames are empty steps).
     """
+    missing = [c for c in DETECTION_COLUMNS if c not in detections.columns]
+    if missing:
+        raise ValueError(f"detections lack columns {missing}")
     params = params or SortParams()
     segs = segments.sort_values("start_utc").reset_index(drop=True)
     segs = segs.assign(first=global_frames(segs["start_utc"], pd.Series(0, index=segs.index),
                                            day_start, fps))
     segs["last"] = segs["first"] + segs["frame_count"].astype(np.int64) - 1
     by_seg = {name: i for i, name in enumerate(segs["file_name"])}
-    dets = detections[detections["segment"].isin(by_seg)].copy()
+    ffc = detections["ffc"].to_numpy(bool)
+    dets = detections[detections["segment"].isin(by_seg) & ~ffc].copy()
     seg_idx = dets["segment"].map(by_seg).to_numpy(dtype=np.int64)
     dets["frame"] = segs["first"].to_numpy()[seg_idx] + dets["frame_index"].to_numpy(np.int64)
     dets = dets.sort_values(["frame", "detection_id"]).reset_index(drop=True)
@@ -83,7 +109,7 @@ def track_camera_day(
         last_frame = seg.last
 
     if not out:
-        return pd.DataFrame(columns=TRACK_POINT_COLUMNS)
+        return pd.DataFrame(columns=TRACK_POINT_COLUMNS).astype({"masked": bool})
     arr = np.concatenate(out)
     det_rows = arr[:, 1].astype(np.int64)
     points = pd.DataFrame({
@@ -94,6 +120,7 @@ def track_camera_day(
         "timestamp": dets["timestamp"].to_numpy()[det_rows],
         "x1": arr[:, 2], "y1": arr[:, 3], "x2": arr[:, 4], "y2": arr[:, 5],
         "detection_id": dets["detection_id"].to_numpy()[det_rows],
+        "masked": dets["masked"].to_numpy(bool)[det_rows],
     })
     return points.sort_values(["track_id", "frame"]).reset_index(drop=True)
 

@@ -77,7 +77,13 @@ from dalek_assets.ingest.schedule import (
 )
 from dalek_assets.site import SiteConfig, load_site
 from dalek_assets.synthetic.orientation import segment_time_error, true_camera_model
-from dalek_assets.synthetic.presets import FFCParams, Preset, get_preset, preset_from_dict
+from dalek_assets.synthetic.presets import (
+    FFCParams,
+    Preset,
+    WeatherShift,
+    get_preset,
+    preset_from_dict,
+)
 from dalek_assets.synthetic.render import (
     aircraft_tracks,
     camera_view,
@@ -573,7 +579,8 @@ def _write_record(
     h, w = view.shape
     sink = truth.segment(rec.camera, rec.day, rec.path)
     try:
-        with SegmentWriter(path, fps=fps, width=w, height=h) as writer:
+        with SegmentWriter(path, fps=fps, width=w, height=h, fourcc=preset.codec,
+                           colour=preset.ffc.colour_bgr is not None) as writer:
             frames = render_frames(
                 view, tracks, t_start, rec.frames, fps, rng, ffc=rec.ffc, ffc_params=preset.ffc,
                 closed=closed, weather=weather, scene=preset.scene, sink=sink,
@@ -697,7 +704,7 @@ def simulate_archive(
     manifest = plan_archive(p, seed, site)
     out = Path(out)
     _prepare_out(out, overwrite)
-    weather_df = simulate_weather(site, list(p.days), seed)
+    weather_df = shift_weather(simulate_weather(site, list(p.days), seed), p.weather)
     weather = WeatherTable(weather_df)
     if pipeline_inputs:
         _write_pipeline_inputs(out, site, p, seed, weather_df)
@@ -745,6 +752,22 @@ def simulate_archive(
         raise
     _write_bytes_atomic(out / MANIFEST_FILE, manifest.to_json().encode())
     return manifest
+
+
+def shift_weather(df: pd.DataFrame, shift: WeatherShift) -> pd.DataFrame:
+    """The hourly weather with a preset's :class:`WeatherShift` applied (a copy; ``df`` itself
+    when the shift is the identity, so default presets are untouched)."""
+    if shift.identity:
+        return df
+    from dalek_assets.synthetic.weather import MAX_VISIBILITY_M
+
+    df = df.copy()
+    df["relative_humidity_2m"] = np.clip(df["relative_humidity_2m"] + shift.humidity_add_pct,
+                                         0.0, 100.0)
+    df["precipitation"] = np.round(df["precipitation"] * shift.precipitation_scale, 1)
+    df["visibility"] = np.clip(df["visibility"] * shift.visibility_scale, 10.0, MAX_VISIBILITY_M)
+    df["cloud_cover"] = np.clip(df["cloud_cover"] + shift.cloud_add_pct, 0.0, 100.0)
+    return df
 
 
 def _closed_frames(rec: SegmentRecord, err: float, closed, fps: float) -> int:

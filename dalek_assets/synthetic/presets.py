@@ -89,13 +89,39 @@ class FFCParams:
     """Flat-field correction pauses (paper: FFC "interrupts the recordings, overlaying a green
     square in the top right of the frame"): every ``interval_s`` (+-20%) the image freezes for
     ``frames`` frames with a bright uniform ``size`` px square ``margin`` px from the top and
-    right edges, at grey level ``level`` (the 8-bit grey rendering of the green overlay)."""
+    right edges, at grey level ``level`` (the 8-bit grey rendering of the green overlay).
+
+    ``colour_bgr``: None (default) writes grey videos, the square at ``level``; a (B, G, R)
+    triple writes colour videos (grey sky in all three channels) with the square in that
+    colour, as the paper's cameras show it."""
 
     interval_s: float = 180.0
     frames: tuple[int, int] = (5, 10)
     size: int = 40
     margin: int = 10
     level: int = 240
+    colour_bgr: tuple[int, int, int] | None = None
+
+    def __post_init__(self) -> None:
+        c = self.colour_bgr
+        if c is not None and (len(c) != 3 or not all(0 <= int(v) <= 255 for v in c)):
+            raise ValueError(f"colour_bgr must be None or (B, G, R) in 0..255, got {c}")
+
+
+@dataclass(frozen=True)
+class WeatherShift:
+    """A harsher (or milder) weather mix than the site's simulated climate: added to / scaling
+    the hourly Open-Meteo variables before rendering (identity by default). Used by the
+    out-of-distribution preset to test the detector under weather its training never saw."""
+
+    humidity_add_pct: float = 0.0
+    precipitation_scale: float = 1.0
+    visibility_scale: float = 1.0
+    cloud_add_pct: float = 0.0
+
+    @property
+    def identity(self) -> bool:
+        return self == WeatherShift()
 
 
 @dataclass(frozen=True)
@@ -191,8 +217,14 @@ class Preset:
     orientation: OrientationParams = field(default_factory=OrientationParams)
     scene: SceneParams = field(default_factory=SceneParams)
     slot_choice: str = "random"
+    #: The archive's video codec (an OpenCV FourCC in the mp4 container): the paper's archive
+    #: and the training frames use ``mp4v``; ``mjpa`` (Motion JPEG) is for domain-shift tests.
+    codec: str = "mp4v"
+    weather: WeatherShift = field(default_factory=WeatherShift)
 
     def __post_init__(self) -> None:
+        if len(self.codec) != 4:
+            raise ValueError(f"preset {self.name!r}: codec must be a 4-character FourCC")
         if self.slot_choice not in SLOT_CHOICES:
             raise ValueError(f"preset {self.name!r}: slot_choice must be one of {SLOT_CHOICES}")
         if not self.cameras or self.n_days < 1 or self.segment_seconds < 1:
@@ -258,6 +290,31 @@ PRESETS: dict[str, Preset] = {
         faults=FaultRates(gap_per_day=0.0, missing=0.0, empty=0.0, truncated=0.0, corrupt=0.0),
         slot_choice="first",
     ),
+    # The labeled set shifted away from everything the packaged detector trained on (its frames
+    # share the renderer, the mp4v codec and the labeler with "labeled"): Motion JPEG instead
+    # of mp4v (no H.264 encoder in opencv-python-headless here), noisier, more vignetted, a
+    # brighter sky at lower gain (object contrasts x 0.75), a harsher weather mix, the FFC square
+    # in colour; synthetic/shifted.py adds another treeline (seed) and labels it.
+    "labeled-shifted": Preset(
+        name="labeled-shifted",
+        cameras=ALL_CAMERAS,
+        first_day=date(2024, 1, 8),
+        n_days=3,
+        hours=(0, 12, 18),
+        segments_per_hour=1,
+        segment_seconds=300,
+        faults=FaultRates(gap_per_day=0.0, missing=0.0, empty=0.0, truncated=0.0, corrupt=0.0),
+        sky=SkyParams(level=(95.0, 160.0), vignetting=(0.30, 0.45), noise_std=(2.0, 3.0)),
+        ffc=FFCParams(colour_bgr=(0, 255, 0)),
+        scene=SceneParams(
+            aircraft_dn=(60.0, 120.0), bird_dn=(22.5, 52.5), leaf_dn=(7.5, 22.5),
+            cloud_dn=(2.25, 7.5), moon_dn=90.0, tree_dn=(15.0, 33.75),
+        ),
+        slot_choice="first",
+        codec="mjpa",
+        weather=WeatherShift(humidity_add_pct=15.0, precipitation_scale=2.0,
+                             visibility_scale=0.5, cloud_add_pct=25.0),
+    ),
     "week": Preset(
         name="week",
         cameras=ALL_CAMERAS,
@@ -312,10 +369,12 @@ def preset_from_dict(data: dict) -> Preset:
         "ffc": FFCParams,
         "orientation": OrientationParams,
         "scene": SceneParams,
+        "weather": WeatherShift,
     }
     kwargs = {}
     for f in fields(Preset):
-        if f.name not in data and f.name in ("orientation", "scene", "slot_choice"):
+        if f.name not in data and f.name in ("orientation", "scene", "slot_choice", "codec",
+                                             "weather"):
             continue  # a manifest written before these existed: defaults
         value = data[f.name]
         if f.name in nested:

@@ -33,7 +33,9 @@ Frames while the sunshade is closed but the camera records (winter closures are 
 UTC-4 clock, recording_off on local time:
 :func:`~dalek_assets.ingest.schedule.sunshade_closed_windows`) are a uniform dark level plus
 noise. During an FFC pause the last frame freezes with the bright
-square in the top-right corner, as before.
+square in the top-right corner, as before; with ``FFCParams.colour_bgr`` set (a colour camera)
+that frozen frame is HxWx3 BGR with the square in colour, for a colour
+:class:`~.writer.SegmentWriter` (the other frames stay HxW grey).
 
 Speed: per chunk of frames (default a whole 5-minute segment) every object's track is evaluated
 and projected for all frame times in one vectorised call, so the per-frame loop only splats the
@@ -578,7 +580,8 @@ def render_frames(
 
     ``ffc``: FFC pauses (first_frame, n_frames); ``closed``: sunshade-closed windows (Unix s)
     during which the frames are blank. Yielded arrays must not be modified (an FFC pause yields
-    the same array several times).
+    the same array several times). FFC frames are HxWx3 BGR when ``ffc_params.colour_bgr``
+    is set.
     """
     ffc_params = ffc_params or FFCParams()
     scene = scene or SceneParams()
@@ -617,9 +620,12 @@ def render_frames(
             if paused[g]:
                 if frozen is None:
                     frozen = (last if last is not None else view.low).copy()
-                    frozen[margin : margin + size, w - margin - size : w - margin] = (
-                        ffc_params.level
-                    )
+                    if ffc_params.colour_bgr is not None:  # a colour camera: a BGR frame
+                        frozen = cv2.cvtColor(frozen, cv2.COLOR_GRAY2BGR)
+                        fill = np.asarray(ffc_params.colour_bgr, np.uint8)
+                    else:
+                        fill = ffc_params.level
+                    frozen[margin : margin + size, w - margin - size : w - margin] = fill
                 yield frozen
                 continue
             frozen = None

@@ -6,6 +6,11 @@ Infrared Camera Array"). :class:`SegmentWriter` writes them with OpenCV's ``mp4v
 is ~25% faster than converting every frame to BGR and also reproduces grey levels more closely
 (max error 2 vs 4 DN on a ramp), since no colour planes are encoded.
 
+Options for domain-shift tests and colour cameras (defaults = the archive's format, unchanged):
+``fourcc`` picks another encoder for the same mp4 container (``mjpa``: Motion JPEG; this build
+has no H.264 encoder), and ``colour=True`` writes a 3-channel (BGR) video: grey frames are
+replicated into the three channels and BGR frames (an FFC square in colour) pass as they are.
+
 The file is written under a hidden temporary name in the destination folder and renamed onto
 the final name only when the writer closes cleanly, so a crash or an exception never leaves a
 half-written segment under a real segment name (the archive listing skips hidden files).
@@ -26,6 +31,8 @@ FOURCC = "mp4v"
 class SegmentWriter:
     """Context manager writing HxW uint8 frames to ``path`` (mp4, ``mp4v``), atomically.
 
+    ``colour=True``: a BGR video, fed HxW grey or HxWx3 BGR frames; ``fourcc``: the encoder.
+
     ``with SegmentWriter(path) as w: w.write(frame)``; the file appears under ``path`` on a clean
     exit, nothing does on an exception. ``fsync`` flushes the data to disk before the rename.
     """
@@ -38,8 +45,12 @@ class SegmentWriter:
         height: int = 512,
         *,
         fsync: bool = True,
+        fourcc: str = FOURCC,
+        colour: bool = False,
     ) -> None:
         self.path = Path(path)
+        self.fourcc = str(fourcc)
+        self.colour = bool(colour)
         self.fps = float(fps)
         self.width = int(width)
         self.height = int(height)
@@ -71,24 +82,27 @@ class SegmentWriter:
         writer = cv2.VideoWriter(
             str(self._tmp),
             cv2.CAP_FFMPEG,
-            cv2.VideoWriter_fourcc(*FOURCC),
+            cv2.VideoWriter_fourcc(*self.fourcc),
             self.fps,
             (self.width, self.height),
-            isColor=False,
+            isColor=self.colour,
         )
         if not writer.isOpened():
-            raise OSError(f"OpenCV cannot open an {FOURCC} mp4 writer for {self._tmp}")
+            raise OSError(f"OpenCV cannot open an {self.fourcc} mp4 writer for {self._tmp}")
         self._writer = writer
 
     def write(self, frame: np.ndarray) -> None:
-        """Append one HxW uint8 grey frame."""
+        """Append one HxW uint8 grey frame (or, with ``colour=True``, an HxWx3 BGR one)."""
         if self._writer is None:
             raise RuntimeError("SegmentWriter is not open (use it as a context manager)")
-        if frame.shape != (self.height, self.width) or frame.dtype != np.uint8:
+        bgr = self.colour and frame.shape == (self.height, self.width, 3)
+        if (frame.shape != (self.height, self.width) and not bgr) or frame.dtype != np.uint8:
             raise ValueError(
-                f"frame must be {self.height}x{self.width} uint8 grey, "
-                f"got {frame.shape} {frame.dtype}"
+                f"frame must be {self.height}x{self.width} uint8 grey"
+                + (" or BGR" if self.colour else "") + f", got {frame.shape} {frame.dtype}"
             )
+        if self.colour and not bgr:
+            frame = cv2.cvtColor(frame, cv2.COLOR_GRAY2BGR)
         self._writer.write(frame)
         self.frames += 1
 

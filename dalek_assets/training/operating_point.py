@@ -7,6 +7,11 @@ paper's IoU 0.01 on a validation archive (the labeled preset's first day on thre
 the training seed + 1, never the benchmark's test seed), written into the ONNX metadata as
 ``conf_threshold``, which :class:`~dalek_assets.reconstruction.detector.OnnxDetector` uses when
 it is not given one. No torch here: the choice is made on the exported model.
+
+The first validation set (3 cameras, 6 videos) was dominated by one dense flock (791 of its 914
+labels); ``python -m dalek_assets.training.operating_point --cameras 1-8 --days 1`` re-picks the
+threshold on every camera (15 videos), printing the F1 of every threshold of the grid; ``--write``
+stores the best one in the model (only do that when it changes).
 """
 
 from __future__ import annotations
@@ -56,28 +61,100 @@ def set_model_metadata(model: Path, **values: str) -> Path:
     return model
 
 
-def validation_set(out: Path, seed: int) -> Path:
-    """The validation archive (module doc), simulated with ``seed`` and labeled."""
+def validation_set(out: Path, seed: int, cameras=VALIDATION_CAMERAS, days: int = 1,
+                   skip_days: int = 0) -> Path:
+    """The validation archive (module doc), simulated with ``seed`` and labeled: ``days``
+    days of the labeled preset from its first day + ``skip_days``."""
+    from datetime import timedelta
+
     from dalek_assets.synthetic.archive import simulate_archive
     from dalek_assets.synthetic.labeling import label_archive
+    from dalek_assets.synthetic.presets import get_preset
 
-    simulate_archive(out, "labeled", seed=seed, cameras=VALIDATION_CAMERAS, days=1,
-                     pipeline_inputs=False, overwrite=True)
+    first = get_preset("labeled").first_day + timedelta(days=skip_days)
+    simulate_archive(out, "labeled", seed=seed, cameras=tuple(cameras), days=days,
+                     first_day=first, pipeline_inputs=False, overwrite=True)
     label_archive(out)
     return out
 
 
-def choose_conf_threshold(model: Path, val: Path, work: Path) -> dict:
-    """Detect on the validation archive ``val`` (detections under ``work``), pick the best
-    threshold, write it into ``model``'s metadata; returns the validation figures at it."""
+def _validation_pairs(model: Path, val: Path, work: Path):
+    """(gt, det, videos) of the validation archive ``val``, detected at the grid's lowest
+    threshold (detections under ``work``; reused when they are already there)."""
     from dalek_assets.reconstruction.detect_segment import _detect_archive
     from dalek_assets.reconstruction.detector import OnnxDetector
 
     det_dir = work / "val_detections"
-    _detect_archive(val, OnnxDetector(model, conf_threshold=min(CONF_GRID)), det_dir)
-    gt, det, videos = read_pairs(val / "truth", det_dir)
+    if not (work / ".complete").is_file():
+        _detect_archive(val, OnnxDetector(model, conf_threshold=min(CONF_GRID)), det_dir)
+        (work / ".complete").write_text(str(model) + "\n")
+    return read_pairs(val / "truth", det_dir)
+
+
+def _pick(model: Path, gt: pd.DataFrame, det: pd.DataFrame, videos: int, write: bool) -> dict:
     best, s = best_conf_threshold(gt, det)
-    set_model_metadata(model, conf_threshold=f"{best:g}")
+    f1 = {t: round(float(np.nan_to_num(detection_metrics(gt, det[det["conf"] > t]).f1)), 4)
+          for t in CONF_GRID}
+    if write:
+        set_model_metadata(model, conf_threshold=f"{best:g}")
     return {"conf_threshold": best, "videos": videos, "tp": s.tp, "fp": s.fp, "fn": s.fn,
             "precision": round(s.precision, 4), "recall": round(s.recall, 4),
-            "f1": round(s.f1, 4)}
+            "f1": round(s.f1, 4), "labels": int((gt["conf"] > 0).sum()),
+            "f1_by_threshold": f1}
+
+
+def choose_conf_threshold(model: Path, val: Path, work: Path, write: bool = True) -> dict:
+    """Detect on the validation archive ``val`` (detections under ``work``), pick the best
+    threshold, write it into ``model``'s metadata (unless ``write=False``); returns the
+    validation figures at it, and the F1 of every threshold (``f1_by_threshold``)."""
+    return _pick(model, *_validation_pairs(model, val, work), write=write)
+
+
+def _cameras(text: str) -> tuple[int, ...]:
+    if "-" in text:
+        a, b = (int(x) for x in text.split("-"))
+        return tuple(range(a, b + 1))
+    return tuple(int(x) for x in text.split(","))
+
+
+def main(argv=None) -> None:
+    """Re-pick the operating point on a (larger) validation set, one archive per day (cached
+    under --out); prints JSON, with each day's own best threshold beside the pooled one."""
+    import argparse
+    import json
+
+    from dalek_assets.reconstruction.detect_segment import default_model_path
+    from dalek_assets.reconstruction.detector import OnnxDetector
+
+    ap = argparse.ArgumentParser(description=main.__doc__)
+    ap.add_argument("--model", type=Path, default=None)
+    ap.add_argument("--seed", type=int, default=20240102, help="training seed + 1")
+    ap.add_argument("--cameras", default="3,5,8", help="e.g. 3,5,8 or 1-8")
+    ap.add_argument("--days", type=int, default=1)
+    ap.add_argument("--out", type=Path, default=Path("benchmarks/out"))
+    ap.add_argument("--write", action="store_true", help="store the best threshold in the model")
+    args = ap.parse_args(argv)
+    model = args.model or default_model_path()
+    cams = _cameras(args.cameras)
+    before = OnnxDetector(model).conf_threshold
+    gts, dets, videos, per_day = [], [], 0, {}
+    for k in range(args.days):
+        val = args.out / f"validation_{args.seed}_c{''.join(map(str, cams))}_d{k + 1}"
+        if not (val / "truth" / "labeling.json").exists():
+            validation_set(val, args.seed, cams, days=1, skip_days=k)
+        gt, det, n = _validation_pairs(model, val, val.with_name(val.name + "_work"))
+        per_day[k + 1] = _pick(model, gt, det, n, write=False)["conf_threshold"]
+        gt["frame"] += k * 1_000_000_000  # read_pairs keeps videos 10^7 frames apart
+        det["frame"] += k * 1_000_000_000
+        gts.append(gt)
+        dets.append(det)
+        videos += n
+    res = _pick(model, pd.concat(gts, ignore_index=True), pd.concat(dets, ignore_index=True),
+                videos, write=args.write)
+    res.update(model_threshold_before=before, changed=res["conf_threshold"] != before,
+               best_by_day=per_day, cameras=list(cams), days=args.days, seed=args.seed)
+    print(json.dumps(res, indent=1))
+
+
+if __name__ == "__main__":
+    main()

@@ -8,15 +8,33 @@ its own Parquet file::
     <warehouse>/<table>/day=<YYYY-MM-DD>/data.parquet              (site-wide tables)
 
 written to a hidden temporary file in the same folder and renamed over the previous version, so
-a reader sees the old partition or the new one, never half of one and never both. The DuckDB
-file ``<warehouse>/dalek.duckdb`` only holds one view per table over the glob of its files; it
-is touched only when a table gets its first view, so queries can run while a backfill writes.
+a reader sees the old partition or the new one, never half of one and never both. Each file's
+footer carries its lineage (data version, code version, run id, the data versions of its inputs)
+under the key-value metadata key ``dalek``, so checks read it without scanning the data.
+
+The DuckDB file ``<warehouse>/dalek.duckdb`` only holds one view per table over the glob of its
+files. It stays out of the write path: once a table's view exists (the marker
+``.catalog/<table>.view``, written under the catalogue flock after the view is created), a write
+never opens it, so a user holding a read-write DuckDB connection cannot stall a backfill. A write
+that must create a view and finds the catalogue locked still succeeds; the view is then pending
+and the next :meth:`Warehouse.query` or :meth:`Warehouse.refresh_views` creates it.
+
+The catalogue is relocatable: the views hold globs relative to the warehouse root
+(``'<table>/**/data.parquet'``), and every connection this class opens sets DuckDB's
+``file_search_path`` to the root, so a copied or synced warehouse answers from its own files.
+(DuckDB resolves relative paths against the search path, else the process's working directory,
+never against the database file, and the search path is a session setting, not stored in the
+file; absolute globs would make a copy silently read the original's files.) A plain DuckDB
+client therefore reads a warehouse from inside its folder, or after
+``SET file_search_path = '<root>'``; from anywhere else it fails with "No files found".
 """
 
 from __future__ import annotations
 
 import fcntl
 import hashlib
+import json
+import logging
 import os
 import time
 import uuid
@@ -33,8 +51,14 @@ import pyarrow.parquet as pq
 
 from dalek_assets.warehouse.tables import LINEAGE, TABLES, full_schema
 
+log = logging.getLogger(__name__)
+
 DB_FILE = "dalek.duckdb"
 PARTITION_FILE = "data.parquet"
+#: Folder of the per-table markers "this table's view exists in the catalogue".
+MARKER_DIR = ".catalog"
+#: Parquet key-value metadata key of a partition's lineage (JSON).
+META_KEY = b"dalek"
 #: Columns that change on every run and so are left out of the data version.
 VOLATILE = {f.name for f in LINEAGE}
 
@@ -49,13 +73,18 @@ class Lineage:
 
 @dataclass(frozen=True)
 class WriteResult:
-    """What a partition write produced, for Dagster metadata."""
+    """What a partition write produced, for Dagster metadata.
+
+    ``view_pending``: the table had no view yet and the catalogue was locked by another process;
+    the partition is written, and the next query creates the view.
+    """
 
     table: str
     path: Path
     row_count: int
     schema: pa.Schema
     data_version: str
+    view_pending: bool = False
 
 
 class WarehouseLockedError(RuntimeError):
@@ -66,6 +95,10 @@ def _partition_value(key: str, value) -> str:
     if key == "day":
         return value.isoformat() if isinstance(value, date) else str(date.fromisoformat(str(value)))
     return str(int(value))
+
+
+def _typed_value(key: str, text: str) -> object:
+    return date.fromisoformat(text) if key == "day" else int(text)
 
 
 def data_version_of(table: pa.Table) -> str:
@@ -81,12 +114,23 @@ def data_version_of(table: pa.Table) -> str:
     return h.hexdigest()[:16]
 
 
-class Warehouse:
-    """A folder of Parquet partitions plus the DuckDB catalogue of views over them."""
+def _sql_str(text: str) -> str:
+    return "'" + text.replace("'", "''") + "'"
 
-    def __init__(self, root: str | os.PathLike, lock_timeout_s: float = 30.0):
+
+class Warehouse:
+    """A folder of Parquet partitions plus the DuckDB catalogue of views over them.
+
+    ``lock_timeout_s`` bounds how long queries and :meth:`refresh_views` wait for the catalogue;
+    ``view_wait_s`` bounds how long a write that must create a table's first view waits before
+    leaving the view pending (a write never fails on the catalogue).
+    """
+
+    def __init__(self, root: str | os.PathLike, lock_timeout_s: float = 30.0,
+                 view_wait_s: float = 0.5):
         self.root = Path(root).resolve()
         self.lock_timeout_s = lock_timeout_s
+        self.view_wait_s = view_wait_s
 
     @property
     def db_path(self) -> Path:
@@ -104,6 +148,11 @@ class Warehouse:
 
     def partition_path(self, table: str, partition: Mapping[str, object]) -> Path:
         return self.partition_dir(table, partition) / PARTITION_FILE
+
+    def source_of(self, table: str, partition: Mapping[str, object]) -> str:
+        """The partition file relative to the warehouse root (posix), for ``source`` columns:
+        it stays true when the warehouse is copied or synced elsewhere."""
+        return self.partition_path(table, partition).relative_to(self.root).as_posix()
 
     def to_arrow(
         self, table: str, df: pd.DataFrame, partition: Mapping[str, object], lineage: Lineage
@@ -133,10 +182,30 @@ class Warehouse:
         return pa.Table.from_pydict(columns, schema=schema)
 
     def write_partition(
-        self, table: str, df: pd.DataFrame, partition: Mapping[str, object], lineage: Lineage
+        self,
+        table: str,
+        df: pd.DataFrame,
+        partition: Mapping[str, object],
+        lineage: Lineage,
+        inputs: Mapping[str, str] | None = None,
     ) -> WriteResult:
-        """Write one partition atomically, replacing its previous version (no duplicates)."""
+        """Write one partition atomically, replacing its previous version (no duplicates).
+
+        ``inputs`` (upstream name -> its data version) is recorded with the partition's own data
+        and code version in the file's footer (see :meth:`partition_info`). The catalogue is
+        opened only when the table has no view yet, and a locked catalogue never fails a write.
+        """
         arrow = self.to_arrow(table, df, partition, lineage)
+        version = data_version_of(arrow)  # before the footer metadata, which is not content
+        info = {
+            "data_version": version,
+            "code_version": lineage.code_version,
+            "run_id": lineage.run_id,
+            "inputs": dict(sorted((inputs or {}).items())),
+        }
+        meta = dict(arrow.schema.metadata or {})
+        meta[META_KEY] = json.dumps(info, sort_keys=True).encode()
+        arrow = arrow.replace_schema_metadata(meta)
         final = self.partition_path(table, partition)
         final.parent.mkdir(parents=True, exist_ok=True)
         tmp = final.parent / f".{PARTITION_FILE}.{uuid.uuid4().hex}.tmp"
@@ -147,8 +216,8 @@ class Warehouse:
             os.replace(tmp, final)
         finally:
             tmp.unlink(missing_ok=True)
-        self.ensure_view(table)
-        return WriteResult(table, final, arrow.num_rows, arrow.schema, data_version_of(arrow))
+        pending = not self.ensure_view(table)
+        return WriteResult(table, final, arrow.num_rows, arrow.schema, version, pending)
 
     def read_partition(self, table: str, partition: Mapping[str, object]) -> pd.DataFrame:
         """Read one partition; a partition never written raises ``FileNotFoundError``."""
@@ -159,78 +228,186 @@ class Warehouse:
             )
         return pq.read_table(path).to_pandas()
 
+    def partition_info(self, table: str, partition: Mapping[str, object]) -> dict | None:
+        """Lineage of a partition from its Parquet footer alone (no data read): ``data_version``,
+        ``code_version``, ``inputs``, ``run_id`` and ``rows``; None if it was never written.
+
+        A file written before footers carried lineage gives None for all but ``rows``.
+        """
+        path = self.partition_path(table, partition)
+        try:
+            meta = pq.read_metadata(path)
+        except FileNotFoundError:
+            return None
+        raw = (meta.metadata or {}).get(META_KEY)
+        info = json.loads(raw) if raw else {}
+        return {
+            "data_version": info.get("data_version"),
+            "code_version": info.get("code_version"),
+            "inputs": info.get("inputs"),
+            "run_id": info.get("run_id"),
+            "rows": meta.num_rows,
+        }
+
+    def partitions(self, table: str) -> list[dict]:
+        """The partition keys of every file of ``table``, from the hive paths (sorted), typed
+        as the writer takes them: ``{"camera": int, "day": date}``."""
+        keys = [f.name for f in TABLES[table][0]]
+        found = []
+        for path in (self.root / table).glob("/".join(["*"] * len(keys) + [PARTITION_FILE])):
+            parts = path.relative_to(self.root / table).parts[:-1]
+            pairs = [p.split("=", 1) for p in parts]
+            if [k for k, *_ in pairs] != keys or any(len(p) != 2 for p in pairs):
+                continue
+            try:
+                found.append({k: _typed_value(k, v) for k, v in pairs})
+            except ValueError:
+                continue  # not a partition this writer made
+        return sorted(found, key=lambda d: [d[k] for k in keys])
+
     def tables_with_data(self) -> list[str]:
         return [t for t in TABLES if any((self.root / t).glob(f"**/{PARTITION_FILE}"))]
 
     # ----------------------------------------------------------------- DuckDB views
+    @staticmethod
+    def view_glob(table: str) -> str:
+        """The glob of ``table``'s files relative to the warehouse root."""
+        return f"{table}/**/{PARTITION_FILE}"
+
     def view_sql(self, table: str) -> str:
-        glob = (self.root / table / "**" / PARTITION_FILE).as_posix().replace("'", "''")
         return (
-            f"CREATE OR REPLACE VIEW {table} AS SELECT * FROM read_parquet('{glob}', "
+            f"CREATE OR REPLACE VIEW {table} AS SELECT * FROM "
+            f"read_parquet({_sql_str(self.view_glob(table))}, "
             "hive_partitioning = false, union_by_name = true)"
         )
 
+    def _marker(self, table: str) -> Path:
+        return self.root / MARKER_DIR / f"{table}.view"
+
     @contextmanager
-    def _catalog_lock(self) -> Iterator[None]:
+    def _catalog_lock(self, timeout_s: float) -> Iterator[None]:
+        """The flock that serialises view creation among this warehouse's processes."""
         self.root.mkdir(parents=True, exist_ok=True)
+        deadline = time.monotonic() + timeout_s
         with open(self.root / ".catalog.lock", "w") as fh:
-            fcntl.flock(fh, fcntl.LOCK_EX)
+            while True:
+                try:
+                    fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                    break
+                except BlockingIOError:
+                    if time.monotonic() > deadline:
+                        raise WarehouseLockedError(
+                            f"{self.root / '.catalog.lock'} held beyond {timeout_s:.0f} s"
+                        ) from None
+                    time.sleep(0.05)
             try:
                 yield
             finally:
                 fcntl.flock(fh, fcntl.LOCK_UN)
 
-    def _connect(self, read_only: bool) -> duckdb.DuckDBPyConnection:
-        """Open the catalogue, retrying while another process holds DuckDB's file lock."""
-        deadline = time.monotonic() + self.lock_timeout_s
+    def _connect(self, read_only: bool, timeout_s: float | None = None
+                 ) -> duckdb.DuckDBPyConnection:
+        """Open the catalogue with relative paths resolving against the warehouse root,
+        retrying while another process holds DuckDB's file lock."""
+        if "," in str(self.root):
+            raise ValueError(f"a warehouse root may not contain ',' (DuckDB's file_search_path "
+                             f"separator): {self.root}")
+        timeout_s = self.lock_timeout_s if timeout_s is None else timeout_s
+        deadline = time.monotonic() + timeout_s
         delay = 0.05
         while True:
             try:
-                return duckdb.connect(str(self.db_path), read_only=read_only)
+                con = duckdb.connect(str(self.db_path), read_only=read_only)
+                break
             except duckdb.IOException as exc:
                 if "lock" not in str(exc).lower() or time.monotonic() > deadline:
                     raise WarehouseLockedError(
                         f"could not open {self.db_path} ({'read' if read_only else 'write'}): {exc}"
                     ) from exc
-                time.sleep(delay)
+                time.sleep(max(0.0, min(delay, deadline - time.monotonic())))
                 delay = min(delay * 2, 1.0)
+        con.execute(f"SET file_search_path = {_sql_str(str(self.root))}")
+        return con
+
+    @staticmethod
+    def _views(con: duckdb.DuckDBPyConnection) -> dict[str, str]:
+        return dict(con.execute("select view_name, sql from duckdb_views() "
+                                "where not internal").fetchall())
 
     def existing_views(self) -> set[str]:
         if not self.db_path.exists():
             return set()
         con = self._connect(read_only=True)
         try:
-            return {r[0] for r in con.execute("select view_name from duckdb_views()").fetchall()}
+            return set(self._views(con))
         finally:
             con.close()
 
-    def ensure_view(self, table: str) -> None:
-        """Create ``table``'s view if the catalogue lacks it; a no-op (read-only) otherwise."""
-        if table in self.existing_views():
-            return
-        self.refresh_views()
+    def _stale(self, views: Mapping[str, str]) -> list[str]:
+        """Tables with files whose view is missing or not over the root-relative glob (a
+        catalogue from before relocatable views holds absolute globs)."""
+        return [t for t in self.tables_with_data()
+                if f"read_parquet({_sql_str(self.view_glob(t))}" not in views.get(t, "")]
+
+    def _create_views(self, tables: list[str], timeout_s: float, skip_marked: bool) -> list[str]:
+        """Create ``tables``' views under the flock, then mark them; returns those created.
+
+        Without ``skip_marked`` the catalogue file is opened (so created) even for no tables.
+        """
+        with self._catalog_lock(timeout_s):
+            todo = [t for t in tables if not (skip_marked and self._marker(t).exists())]
+            if skip_marked and not todo:
+                return []  # another writer made them while this one waited for the flock
+            con = self._connect(read_only=False, timeout_s=timeout_s)
+            try:
+                for table in todo:
+                    con.execute(self.view_sql(table))
+            finally:
+                con.close()
+            (self.root / MARKER_DIR).mkdir(exist_ok=True)
+            for table in todo:
+                self._marker(table).write_text(self.view_glob(table) + "\n")
+            return todo
+
+    def ensure_view(self, table: str) -> bool:
+        """Make sure ``table`` has its view; True if it has, False if it is left pending.
+
+        With the table's marker present this touches no DuckDB file. Otherwise it waits at most
+        ``view_wait_s`` for the catalogue: a user's read-write connection leaves the view pending
+        (logged) for the next :meth:`query`/:meth:`refresh_views`, never an error.
+        """
+        if self._marker(table).exists():
+            return True
+        try:
+            self._create_views([table], self.view_wait_s, skip_marked=True)
+            return True
+        except (WarehouseLockedError, duckdb.Error) as exc:  # the file holds the data: never fail
+            log.warning("view of %s pending (the catalogue is locked); the next query creates "
+                        "it: %s", table, exc)
+            return False
 
     def refresh_views(self) -> list[str]:
         """(Re)create the view of every table that has at least one partition file."""
         tables = self.tables_with_data()
-        with self._catalog_lock():
-            con = self._connect(read_only=False)
-            try:
-                for table in tables:
-                    con.execute(self.view_sql(table))
-            finally:
-                con.close()
+        self._create_views(tables, self.lock_timeout_s, skip_marked=False)
         return tables
 
     def query(self, sql: str) -> tuple[list[str], list[tuple]]:
-        """Run SQL read-only against the catalogue; returns (column names, rows)."""
+        """Run SQL read-only against the catalogue; returns (column names, rows).
+
+        Views that are pending or built for another layout are (re)created first, so a copied
+        warehouse, or one whose writes found the catalogue locked, answers from its own files.
+        """
         if not self.root.is_dir():
             raise FileNotFoundError(
                 f"no warehouse at {self.root}: run `dalek demo` or materialize assets first"
             )
-        if not self.db_path.exists() or set(self.tables_with_data()) - self.existing_views():
+        con = self._connect(read_only=True) if self.db_path.exists() else None
+        if con is None or self._stale(self._views(con)):
+            if con is not None:
+                con.close()
             self.refresh_views()
-        con = self._connect(read_only=True)
+            con = self._connect(read_only=True)
         try:
             cur = con.execute(sql)
             names = [d[0] for d in cur.description] if cur.description else []

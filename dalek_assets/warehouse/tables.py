@@ -52,6 +52,8 @@ RECORDING_EFFICIENCY = pa.schema(
         pa.field("recorded_in_schedule_s", pa.float64()),
         pa.field("expected_s", pa.float64()),
         pa.field("efficiency", pa.float64()),
+        pa.field("status", pa.string()),
+        pa.field("reason", pa.string()),
         pa.field("source", pa.string()),
     ]
 )
@@ -94,6 +96,7 @@ DETECTION_SEGMENTS = pa.schema(
         pa.field("masked_detections", pa.int64()),
         pa.field("error", pa.string()),
         pa.field("model", pa.string()),
+        pa.field("model_sha256", pa.string()),
         pa.field("source", pa.string()),
     ]
 )
@@ -107,6 +110,7 @@ TRACKS = pa.schema(
         pa.field("timestamp", UTC_TS),
         *BOX,
         pa.field("detection_id", pa.int64()),
+        pa.field("masked", pa.bool_()),  # its detection touches the treeline mask
         pa.field("source", pa.string()),
     ]
 )
@@ -115,14 +119,19 @@ TRAJECTORIES = pa.schema(
     [
         pa.field("track_id", pa.int64()),
         pa.field("points", pa.int32()),
+        pa.field("sky_points", pa.int32()),  # sky_*: over the points outside the treeline mask
         pa.field("start_utc", UTC_TS),
         pa.field("end_utc", UTC_TS),
         pa.field("duration_s", pa.float64()),
         pa.field("path_length_px", pa.float64()),
+        pa.field("sky_path_length_px", pa.float64()),
         pa.field("start_end_px", pa.float64()),
+        pa.field("sky_start_end_px", pa.float64()),
         pa.field("mean_speed_px_s", pa.float64()),
         pa.field("path_length_deg", pa.float64()),
+        pa.field("sky_path_length_deg", pa.float64()),
         pa.field("start_end_deg", pa.float64()),
+        pa.field("sky_start_end_deg", pa.float64()),
         pa.field("mean_speed_deg_s", pa.float64()),
         pa.field("mean_area_px2", pa.float64()),
         pa.field("mean_area_deg2", pa.float64()),

@@ -1,0 +1,181 @@
+"""Code versions that move when what decides an asset's output moves.
+
+Dagster marks a partition stale ("code version changed") when the asset's ``code_version`` differs
+from the one recorded with the partition's materialization. A hand-written ``"1"`` never moves,
+so after the pixel-centre change and the new detector every old partition looked fresh. Here a
+stage's version is *derived*, never typed:
+
+* the source of the science modules the stage calls, and of every ``dalek_assets`` module they
+  import (the transitive closure, found by reading their ``import`` statements), hashed as their
+  abstract syntax tree with docstrings removed — so editing a comment, a docstring or the layout
+  does not re-run a five-month backfill, while any change to code does;
+* the warehouse schema module (a new column changes every partition file);
+* the files the stage reads as configuration: the site TOML (camera models, masks, schedule),
+  the packaged sunshade table and treeline masks, the detector model file (its sha256);
+* the resource configuration that changes results (SORT parameters, the detector's thresholds).
+
+Why derived rather than a per-module constant that a test forces one to bump: a forgotten bump is
+exactly the failure this replaces, and a test that pins a hash has to be edited on every change
+anyway, which teaches people to edit it without thinking. The cost of a derived version is that a
+refactor that keeps results identical still marks partitions stale; that errs on the safe side,
+and the partition's data version then shows whether the re-materialized content really changed.
+"""
+
+from __future__ import annotations
+
+import ast
+import hashlib
+import importlib.util
+import json
+from collections.abc import Iterable, Mapping
+from functools import cache
+from pathlib import Path
+
+PACKAGE = "dalek_assets"
+#: Modules never followed: the orchestration layer itself and the simulator (ground truth only).
+_NOT_FOLLOWED = (f"{PACKAGE}.defs", f"{PACKAGE}.synthetic", f"{PACKAGE}.cli", f"{PACKAGE}.demo",
+                 f"{PACKAGE}.definitions", f"{PACKAGE}.training")
+SCHEMA_MODULE = f"{PACKAGE}.warehouse.tables"
+
+#: The science modules each asset's function calls (the roots of its closure).
+STAGE_MODULES: dict[str, tuple[str, ...]] = {
+    "video_segments": ("dalek_assets.ingest.catalog",),
+    "recording_efficiency": ("dalek_assets.ingest.efficiency",),
+    "detections": ("dalek_assets.reconstruction.camera_day_detections",
+                   "dalek_assets.reconstruction.detection_plots",
+                   "dalek_assets.calibration.camera"),
+    "tracks": ("dalek_assets.reconstruction.tracking", "dalek_assets.ingest.schedule"),
+    "trajectories": ("dalek_assets.reconstruction.trajectories",
+                     "dalek_assets.calibration.camera"),
+}
+
+
+def _module_file(name: str) -> Path | None:
+    try:
+        spec = importlib.util.find_spec(name)
+    except ImportError:  # ``from module import function``: not a submodule
+        return None
+    if spec is None or not spec.origin or not spec.origin.endswith(".py"):
+        return None
+    return Path(spec.origin)
+
+
+def _imports(name: str, tree: ast.Module, is_package: bool) -> set[str]:
+    """``dalek_assets`` modules imported by module ``name`` (absolute and relative imports)."""
+    found: set[str] = set()
+    package = name if is_package else name.rpartition(".")[0]
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            found.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")
+                base = base[: len(base) - node.level + 1]
+                module = ".".join([*base, node.module] if node.module else base)
+            else:
+                module = node.module or ""
+            found.add(module)
+            # ``from package import module`` names a submodule.
+            found.update(f"{module}.{a.name}" for a in node.names)
+    return {m for m in found if m == PACKAGE or m.startswith(PACKAGE + ".")}
+
+
+def _strip_docstrings(tree: ast.Module) -> ast.Module:
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Module | ast.ClassDef | ast.FunctionDef | ast.AsyncFunctionDef):
+            body = node.body
+            if body and isinstance(body[0], ast.Expr) and isinstance(
+                    getattr(body[0], "value", None), ast.Constant) and isinstance(
+                    body[0].value.value, str):
+                node.body = body[1:] or [ast.Pass()]
+    return tree
+
+
+@cache
+def _parsed(name: str) -> tuple[str, frozenset[str]] | None:
+    """(hash of the docstring-free AST, imported package modules) of one module."""
+    path = _module_file(name)
+    if path is None:
+        return None
+    tree = ast.parse(path.read_text(), filename=str(path))
+    imports = _imports(name, tree, path.name == "__init__.py")
+    digest = hashlib.sha256(ast.dump(_strip_docstrings(tree)).encode()).hexdigest()
+    return digest, frozenset(imports)
+
+
+def module_closure(roots: Iterable[str]) -> list[str]:
+    """The root modules and every ``dalek_assets`` module they import, transitively."""
+    seen: set[str] = set()
+    todo = list(roots)
+    while todo:
+        name = todo.pop()
+        if name in seen or name.startswith(_NOT_FOLLOWED):
+            continue
+        parsed = _parsed(name)
+        if parsed is None:  # a package without code, or a name that is not a module
+            continue
+        seen.add(name)
+        todo.extend(parsed[1])
+    return sorted(seen)
+
+
+def source_fingerprint(roots: Iterable[str]) -> dict[str, str]:
+    """Module name -> hash of its code, over the closure of ``roots``."""
+    return {m: _parsed(m)[0] for m in module_closure(roots)}
+
+
+def file_sha256(path: str | Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def stage_version(stage: str, config: Mapping[str, object] | None = None) -> str:
+    """The code version of ``stage``: 12 hex digits over its code closure and ``config``.
+
+    ``config``: whatever else decides the output (file hashes, resource parameters), JSON-able.
+    """
+    parts = {
+        "code": source_fingerprint([*STAGE_MODULES[stage], SCHEMA_MODULE]),
+        "config": dict(config or {}),
+    }
+    blob = json.dumps(parts, sort_keys=True, default=str).encode()
+    return hashlib.sha256(blob).hexdigest()[:12]
+
+
+def site_fingerprint(site_path: str | Path | None) -> dict[str, str]:
+    """Hashes of the site file and of the files it names (sunshade table, treeline masks)."""
+    from dalek_assets.site import load_site
+
+    cfg = load_site(site_path or None)
+    files = {"site": cfg.source, "sunshade": cfg.sunshade_schedule_path,
+             **{f"mask{c.id}": c.mask_path for c in cfg.cameras}}
+    return {k: file_sha256(p) for k, p in sorted(files.items())}
+
+
+def asset_code_versions(resources: Mapping[str, object]) -> dict[str, str]:
+    """Asset name -> code version, for the resources a code location is defined with."""
+    from dalek_assets.defs.resources import resolved
+
+    site, detector, tracker = resources["site"], resources["detector"], resources["tracker"]
+    site_fp = site_fingerprint(resolved(site.path))
+    model = Path(resolved(detector.model_path) or detector.path())
+    detect_cfg = {
+        "site": site_fp,
+        "model_sha256": file_sha256(model) if model.is_file() else f"missing:{model}",
+        "conf_threshold": detector.conf_threshold,
+        "iou_threshold": detector.iou_threshold,
+    }
+    sort_cfg = {"site": site_fp, "sort": [tracker.max_age, tracker.min_hits,
+                                          tracker.iou_threshold, tracker.scale_factor]}
+    versions = {
+        "video_segments": stage_version("video_segments", {"site": site_fp}),
+        "recording_efficiency": stage_version("recording_efficiency", {"site": site_fp}),
+        "detections": stage_version("detections", detect_cfg),
+        "tracks": stage_version("tracks", sort_cfg),
+        "trajectories": stage_version("trajectories", {"site": site_fp}),
+    }
+    versions["detection_segments"] = versions["detections"]
+    return versions
