@@ -53,7 +53,8 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=Path("benchmarks/out"))
     ap.add_argument("--card", action="store_true", help="record the figures in the model card")
     ap.add_argument("--reuse", action="store_true",
-                    help="score existing detections of this model instead of detecting again")
+                    help="score existing detections of this model instead of detecting again "
+                         "(at the model's current threshold)")
     ap.add_argument("--days", type=int, default=None, help="first N days only (default: all 3)")
     ap.add_argument("--shifted", action="store_true",
                     help="the out-of-distribution set (preset labeled-shifted)")
@@ -79,6 +80,9 @@ def main() -> None:
     seconds = time.perf_counter() - t0
 
     gt, det, n_videos = read_pairs(data / "truth", det_dir)
+    threshold = OnnxDetector(model).conf_threshold
+    if args.reuse:  # detections made at a lower threshold: keep what the model keeps now
+        det = det[det["conf"] >= threshold]
     s = detection_metrics(gt, det, iou=PAPER_IOU)
     sweep = area_sweep(gt, det, iou=PAPER_IOU)
     kind = "shifted labeled set" if args.shifted else "labeled set"
@@ -105,7 +109,7 @@ def main() -> None:
             "distribution": "out-of-distribution" if args.shifted else "in-distribution",
             "days": args.days or 3, "seed": args.seed, "videos": n_videos,
             "labeled_boxes": labeling["labeled"], "labeling_rule": labeling["rule"],
-            "iou": PAPER_IOU, "conf_threshold": OnnxDetector(model).conf_threshold,
+            "iou": PAPER_IOU, "conf_threshold": threshold,
             **{k: (round(v, 4) if isinstance(v, float) else v)
                for k, v in s.to_dict().items() if k not in ("iou", "min_area", "tn")},
             "area_sweep": [{k: (round(r[k], 4) if isinstance(r[k], float) else r[k])

@@ -44,3 +44,22 @@ def test_metadata_threshold_is_the_default(tmp_path):
     for bad in ("high", "1.5", "0"):
         with pytest.raises(ValueError, match="conf_threshold"):
             parse_conf(bad)
+
+
+def test_macro_f1_gives_each_video_one_say():
+    """One dense video (a flock: 20 labels, its hits scoring 0.35) and seven sparse ones (2
+    labels each: one hit at 0.8, one miss, and a 0.35 false positive). Pooled counts follow the
+    flock and pick 0.3; the mean of the per-video F1s picks 0.4, where the sparse videos have no
+    false positive."""
+    from dalek_assets.training.operating_point import VIDEO_FRAMES, macro_f1_by_threshold
+
+    gt, det = [_rows(list(range(1, 21)), 1.0)], [_rows(list(range(1, 21)), 0.35)]
+    for v in range(1, 8):
+        gt.append(_rows([v * VIDEO_FRAMES + 1, v * VIDEO_FRAMES + 2], 1.0))
+        det += [_rows([v * VIDEO_FRAMES + 1], 0.8), _rows([v * VIDEO_FRAMES + 2], 0.35, x=300.0)]
+    gt, det = pd.concat(gt, ignore_index=True), pd.concat(det, ignore_index=True)
+    grid = (0.3, 0.4)
+    assert best_conf_threshold(gt, det, grid=grid)[0] == 0.3  # pooled F1 27/34 vs 14/41
+    # 0.3: flock F1 1, each sparse video P 1/2 R 1/2; 0.4: flock 0, each sparse P 1 R 1/2.
+    assert macro_f1_by_threshold(gt, det, grid=grid) == {
+        0.3: round((1 + 7 * 0.5) / 8, 4), 0.4: round(7 * (2 / 3) / 8, 4)}

@@ -2,16 +2,18 @@
 
 YOLOv5's detect.py keeps boxes above 0.25 whatever the model; a small network trained on 1-6 px
 objects scores its true positives lower than a COCO model does (its objectness target is the IoU
-of a 2-px box, rarely near 1), so this project picks the threshold per model: the best F1 at the
-paper's IoU 0.01 on a validation archive (the labeled preset's first day on three cameras, with
-the training seed + 1, never the benchmark's test seed), written into the ONNX metadata as
+of a 2-px box, rarely near 1), so this project picks the threshold per model on a validation
+archive (the labeled preset with the training seed + 1, never the benchmark's test seed),
+written into the ONNX metadata as
 ``conf_threshold``, which :class:`~dalek_assets.reconstruction.detector.OnnxDetector` uses when
 it is not given one. No torch here: the choice is made on the exported model.
 
-The first validation set (3 cameras, 6 videos) was dominated by one dense flock (791 of its 914
-labels); ``python -m dalek_assets.training.operating_point --cameras 1-8 --days 1`` re-picks the
-threshold on every camera (15 videos), printing the F1 of every threshold of the grid; ``--write``
-stores the best one in the model (only do that when it changes).
+The criterion is the best **macro F1** (the mean of the per-video F1s at the paper's IoU 0.01,
+over the videos that hold labels), not the pooled F1: every validation set simulated so far is
+dominated by one dense flock of 2-px birds (791 of 914 labels on the first 3-camera set; 4,839 of
+7,237 on all 8 cameras x 2 days), so pooled counts would tune the threshold to that one segment.
+``python -m dalek_assets.training.operating_point --cameras 1-8 --days 2`` prints both, and
+the F1 of every threshold of the grid; ``--write`` stores the best one in the model.
 """
 
 from __future__ import annotations
@@ -91,15 +93,48 @@ def _validation_pairs(model: Path, val: Path, work: Path):
     return read_pairs(val / "truth", det_dir)
 
 
+VIDEO_FRAMES = 10**7  # read_pairs keeps videos this many frames apart
+
+
+def macro_f1_by_threshold(gt: pd.DataFrame, det: pd.DataFrame, grid=CONF_GRID,
+                          iou: float = PAPER_IOU) -> dict[float, float]:
+    """Mean over the videos that hold labels of each video's F1, per threshold.
+
+    Why: pooled counts let one video dominate — the validation set's densest flock holds 67 %
+    of its labels, so a pooled F1 mostly scores that flock. Averaging per-video F1s gives every
+    labeled video the same say, which is what "no single flock dominates" asks for.
+    """
+    gv, dv = gt["frame"] // VIDEO_FRAMES, det["frame"] // VIDEO_FRAMES
+    videos = sorted(set(gv[gt["conf"] > 0]))
+    out = {}
+    for t in grid:
+        keep = det["conf"] > t
+        f1s = [np.nan_to_num(detection_metrics(gt[gv == v], det[keep & (dv == v)], iou=iou).f1)
+               for v in videos]
+        out[t] = round(float(np.mean(f1s)), 4) if f1s else float("nan")
+    return out
+
+
 def _pick(model: Path, gt: pd.DataFrame, det: pd.DataFrame, videos: int, write: bool) -> dict:
-    best, s = best_conf_threshold(gt, det)
+    """The threshold of best macro F1 (per-video mean; ties: the lowest), with the pooled
+    figures beside it."""
+    macro = macro_f1_by_threshold(gt, det)
+    best = max(CONF_GRID, key=lambda t: (np.nan_to_num(macro[t]), -t))
+    pooled_best, _ = best_conf_threshold(gt, det)
+    s = detection_metrics(gt, det[det["conf"] > best])
     f1 = {t: round(float(np.nan_to_num(detection_metrics(gt, det[det["conf"] > t]).f1)), 4)
           for t in CONF_GRID}
+    labels_per_video = (gt.loc[gt["conf"] > 0, "frame"] // VIDEO_FRAMES).value_counts()
     if write:
         set_model_metadata(model, conf_threshold=f"{best:g}")
-    return {"conf_threshold": best, "videos": videos, "tp": s.tp, "fp": s.fp, "fn": s.fn,
+    return {"conf_threshold": best, "criterion": "macro F1 (mean of per-video F1)",
+            "videos": videos, "tp": s.tp, "fp": s.fp, "fn": s.fn,
             "precision": round(s.precision, 4), "recall": round(s.recall, 4),
             "f1": round(s.f1, 4), "labels": int((gt["conf"] > 0).sum()),
+            "largest_video_label_share": round(float(labels_per_video.max()
+                                                     / labels_per_video.sum()), 3)
+            if len(labels_per_video) else None,
+            "macro_f1_by_threshold": macro, "pooled_best_threshold": pooled_best,
             "f1_by_threshold": f1}
 
 
@@ -144,7 +179,7 @@ def main(argv=None) -> None:
             validation_set(val, args.seed, cams, days=1, skip_days=k)
         gt, det, n = _validation_pairs(model, val, val.with_name(val.name + "_work"))
         per_day[k + 1] = _pick(model, gt, det, n, write=False)["conf_threshold"]
-        gt["frame"] += k * 1_000_000_000  # read_pairs keeps videos 10^7 frames apart
+        gt["frame"] += k * 1_000_000_000  # days apart, videos stay 10^7 frames apart
         det["frame"] += k * 1_000_000_000
         gts.append(gt)
         dets.append(det)
