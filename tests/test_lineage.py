@@ -276,3 +276,32 @@ def test_id_block_fails_loudly_instead_of_wrapping():
     assert camera_day_ids(1, DAY, BLOCK - 1)[-1] == camera_day_id_base(1, DAY) + BLOCK - 1
     with pytest.raises(IdBlockOverflowError, match="next day"):
         camera_day_ids(1, DAY, BLOCK)
+
+
+@pytest.mark.slow
+def test_code_change_marks_partitions_stale_until_rematerialized(tmp_path, monkeypatch):
+    """A stage's code changes (here: a module in trajectories' closure, written for the test):
+    the instance reports the partition stale, and a re-materialization clears it."""
+    probe = tmp_path / "src" / "trajectory_helper_probe.py"
+    probe.parent.mkdir()
+    probe.write_text("def scale(x):\n    return x\n")
+    monkeypatch.syspath_prepend(str(probe.parent))
+    monkeypatch.setitem(versions.STAGE_MODULES, "trajectories",
+                        (*versions.STAGE_MODULES["trajectories"], "trajectory_helper_probe"))
+    versions._parsed.cache_clear()
+    archive, warehouse = tmp_path / "archive", tmp_path / "wh"
+    build_faulty_day(archive, 1)
+    old = build_definitions(_resources(archive, warehouse))
+    with _instance(tmp_path / "home") as instance:
+        assert _materialize(old, instance).success
+        assert _status(old, instance, "trajectories") == StaleStatus.FRESH
+        probe.write_text("def scale(x):\n    return 2 * x\n")
+        versions._parsed.cache_clear()
+        new = build_definitions(_resources(archive, warehouse))
+        assert _status(new, instance, "trajectories") == StaleStatus.STALE
+        causes = _resolver(new, instance).get_stale_causes(dg.AssetKey("trajectories"), KEY)
+        assert any("code version" in c.reason for c in causes), causes
+        assert _status(new, instance, "tracks") == StaleStatus.FRESH
+        assert _materialize(new, instance, selection=["trajectories"]).success
+        assert _status(new, instance, "trajectories") == StaleStatus.FRESH
+    versions._parsed.cache_clear()
