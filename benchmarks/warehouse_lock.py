@@ -21,37 +21,19 @@ import sys
 import tempfile
 import time
 
-import pandas as pd
-import pyarrow as pa
-
 from dalek_assets.warehouse.store import Lineage, Warehouse
-from dalek_assets.warehouse.tables import TABLES
+from dalek_assets.warehouse.tables import placeholder_rows
 
 LIN = Lineage("bench", "1")
 HOLD = ("import duckdb, sys; c = duckdb.connect(sys.argv[1]); print('held', flush=True); "
         "sys.stdin.read()")
 
 
-def rows(table: str) -> pd.DataFrame:
-    """One row of any table, from its schema."""
-    def value(t):
-        if pa.types.is_string(t):
-            return "x"
-        if pa.types.is_boolean(t):
-            return False
-        if pa.types.is_integer(t):
-            return 1
-        if pa.types.is_floating(t):
-            return 1.0
-        return pd.Timestamp("2024-01-01", tz="UTC")
-    return pd.DataFrame({f.name: [value(f.type)] for f in TABLES[table][1]})
-
-
 def time_writes(wh: Warehouse, table: str, n: int, first_day: int) -> tuple[list[float], bool]:
     times, pending = [], False
     for i in range(n):
         t0 = time.perf_counter()
-        res = wh.write_partition(table, rows(table), {"camera": 1, "day":
+        res = wh.write_partition(table, placeholder_rows(table, 1), {"camera": 1, "day":
                                  f"2024-02-{first_day + i:02d}"}, LIN)
         times.append(time.perf_counter() - t0)
         pending = pending or res.view_pending
@@ -69,7 +51,7 @@ def main() -> None:
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as root:
         wh = Warehouse(root)
-        wh.write_partition("recording_efficiency", rows("recording_efficiency"),
+        wh.write_partition("recording_efficiency", placeholder_rows("recording_efficiency", 1),
                            {"camera": 1, "day": "2024-01-01"}, LIN)
         report("catalogue free, view exists", *time_writes(wh, "recording_efficiency",
                                                             args.writes, 1))

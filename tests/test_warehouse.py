@@ -7,39 +7,21 @@ from datetime import date
 
 import duckdb
 import pandas as pd
-import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
 from dalek_assets.cli import main as cli_main
 from dalek_assets.warehouse.store import Lineage, Warehouse
-from dalek_assets.warehouse.tables import TABLES
+from dalek_assets.warehouse.tables import placeholder_rows
 
 LIN = Lineage(run_id="run-test", code_version="1")
 
 
 def efficiency_rows(n: int, value: float = 0.5) -> pd.DataFrame:
-    df = generic_rows("recording_efficiency", n)  # every column of the current schema
+    df = placeholder_rows("recording_efficiency", n)  # every column of the current schema
     df["efficiency"] = [value] * n
     df["source"] = ["video_segments/camera=1/day=2024-01-01/data.parquet"] * n
     return df
-
-
-def generic_rows(table: str, n: int) -> pd.DataFrame:
-    """``n`` rows of any table, built from its current schema."""
-    def value(t):
-        if pa.types.is_string(t):
-            return "x"
-        if pa.types.is_boolean(t):
-            return False
-        if pa.types.is_integer(t):
-            return 1
-        if pa.types.is_floating(t):
-            return 1.0
-        if pa.types.is_timestamp(t):
-            return pd.Timestamp("2024-01-01", tz="UTC")
-        raise TypeError(t)
-    return pd.DataFrame({f.name: [value(f.type)] * n for f in TABLES[table][1]})
 
 
 def test_hive_layout_lineage_and_typed_schema(tmp_path):
@@ -133,7 +115,7 @@ def _locked_writer(root: str, camera: int, out) -> None:
     wh = Warehouse(root, lock_timeout_s=3600, view_wait_s=0.5)
     part = {"camera": camera, "day": "2024-01-01"}
     viewed = wh.write_partition("recording_efficiency", efficiency_rows(1), part, LIN)
-    first = wh.write_partition("detection_segments", generic_rows("detection_segments", 2),
+    first = wh.write_partition("detection_segments", placeholder_rows("detection_segments", 2),
                                part, LIN)
     out.put((camera, viewed.view_pending, first.view_pending))
 

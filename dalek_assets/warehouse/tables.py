@@ -7,6 +7,7 @@ Lineage columns are appended to every table by the warehouse writer (see :data:`
 
 from __future__ import annotations
 
+import pandas as pd
 import pyarrow as pa
 
 UTC_TS = pa.timestamp("us", tz="UTC")
@@ -154,3 +155,22 @@ def full_schema(table: str) -> pa.Schema:
     """Partition keys + data columns + lineage, the schema of every file of ``table``."""
     keys, data = TABLES[table]
     return pa.schema([*keys, *data, *LINEAGE])
+
+
+def placeholder_rows(table: str, n: int) -> pd.DataFrame:
+    """``n`` rows of every data column of ``table`` with a fixed value of each column's type
+    (tests and benchmarks that need well-typed rows, not meaningful ones)."""
+    def value(t: pa.DataType):
+        if pa.types.is_string(t):
+            return "x"
+        if pa.types.is_boolean(t):
+            return False
+        if pa.types.is_integer(t):
+            return 1
+        if pa.types.is_floating(t):
+            return 1.0
+        if pa.types.is_timestamp(t):
+            return pd.Timestamp("2024-01-01", tz="UTC")
+        raise TypeError(f"{table}: no placeholder for type {t}")
+
+    return pd.DataFrame({f.name: [value(f.type)] * n for f in TABLES[table][1]})
