@@ -22,19 +22,24 @@ class IdBlockOverflowError(ValueError):
     """A camera-day produced more rows than its id block holds (they would take the next day's)."""
 
 
-def camera_day_ids(camera: int, day: date, n: int, first: int = 1):
-    """Ids ``base + first … base + first + n - 1`` of the camera-day's block, or a loud error.
+def require_in_block(camera: int, day: date, first: int, last: int) -> None:
+    """Numbers ``first … last`` of a camera-day fit its block, or a loud error.
 
     An id past the block would be a valid-looking id of the *next* day (``YYYYMMDD + 1``), so the
     partition refuses to be written rather than wrap.
     """
-    last = first + n - 1
-    if n and (first < 1 or last >= BLOCK):
+    if first < 1 or last >= BLOCK:
         raise IdBlockOverflowError(
-            f"camera {camera} on {day}: {n:,} rows from number {first:,} need ids up to {last:,}, "
-            f"past the camera-day's block of {BLOCK - 1:,}; they would collide with the next "
-            "day's ids. Split the day or widen the block (a warehouse-wide id change)."
+            f"camera {camera} on {day}: rows numbered {first:,} to {last:,} need ids past the "
+            f"camera-day's block of {BLOCK - 1:,}; they would collide with the next day's ids. "
+            "Split the day or widen the block (a warehouse-wide id change)."
         )
+
+
+def camera_day_ids(camera: int, day: date, n: int, first: int = 1):
+    """Ids ``base + first … base + first + n - 1`` of the camera-day's block."""
+    if n:
+        require_in_block(camera, day, first, first + n - 1)
     return camera_day_id_base(camera, day) + np.arange(first, first + n, dtype=np.int64)
 
 

@@ -12,7 +12,10 @@ with each materialization and on its own from the UI (*Checks > Execute*).
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import dagster as dg
+import pandas as pd
 import pyarrow.parquet as pq
 
 from dalek_assets.defs.resources import ArchiveResource, SiteResource, WarehouseResource
@@ -50,16 +53,18 @@ class RunChecks:
         self.partitions = 0
         self.problems: dict[str, list[str]] = {name: [] for name in PARTITION_CHECKS}
 
-    def add(self, wh: Warehouse, partition_key: str, partition: dict, problems: dict) -> None:
-        """Check one stored partition: its schema here, ``problems`` (keys, ranges) given."""
+    def add(self, wh: Warehouse, partition_key: str, partition: dict,
+            problems_of: Callable[..., dict[str, list[str]]], *args, **kwargs) -> pd.DataFrame:
+        """Check one partition as stored (read once): its schema here, and
+        ``problems_of(rows, *args, **kwargs)`` (the ``keys`` and ``ranges`` problems)."""
         self.partitions += 1
-        path = wh.partition_path(self.asset, partition)
-        stored = pq.read_table(path)
-        found = {"schema": schema_problems(self.asset, stored.schema,
-                                           stored.select(list(partition)).to_pandas(),
-                                           partition), **problems}
+        stored = pq.read_table(wh.partition_path(self.asset, partition))
+        df = stored.to_pandas()
+        found = {"schema": schema_problems(self.asset, stored.schema, df, partition),
+                 **problems_of(df, *args, **kwargs)}
         for name, items in found.items():
             self.problems[name] += [f"{partition_key}: {p}" for p in items]
+        return df
 
     def results(self) -> list[dg.AssetCheckResult]:
         return [

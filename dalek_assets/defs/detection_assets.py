@@ -63,11 +63,9 @@ def detections(context: dg.AssetExecutionContext, site: SiteResource, archive: A
                                                inputs=inputs))
         cam = cfg.camera(camera)
         ok = segments.loc[segments["status"] == "ok", "file_name"]
-        det_checks.add(wh, key, partition, detections_problems(
-            wh.read_partition("detections", partition), camera, day, cam.width, cam.height,
-            *local_day_bounds(day, cfg.tz), segments=ok))
-        seg_checks.add(wh, key, partition, detection_segments_problems(
-            wh.read_partition("detection_segments", partition), model_sha))
+        det_checks.add(wh, key, partition, detections_problems, camera, day, cam.width,
+                       cam.height, *local_day_bounds(day, cfg.tz), segments=ok)
+        seg_checks.add(wh, key, partition, detection_segments_problems, model_sha)
         figures.append(markdown_image(
             detection_figure(det, cfg.timezone, title=f"camera {camera}, {day}"),
             f"detections camera {camera} {day}"))

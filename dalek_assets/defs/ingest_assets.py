@@ -53,9 +53,8 @@ def video_segments(
         result = wh.write_partition("video_segments", df, partition, lin)
         writes.add(key, result, day_status=status, day_status_reason=reason)
         cam = cfg.camera(camera)
-        checks.add(wh, key, partition, video_segments_problems(
-            wh.read_partition("video_segments", partition), cam.width, cam.height,
-            *local_day_bounds(day, cfg.tz)))
+        checks.add(wh, key, partition, video_segments_problems, cam.width, cam.height,
+                   *local_day_bounds(day, cfg.tz))
     extra = {"segments_by_status": dg.MetadataValue.json(statuses)}
     if len(days) == 1:
         extra["day_status"] = next(iter(days.values()))
@@ -93,8 +92,7 @@ def recording_efficiency(
         result = wh.write_partition("recording_efficiency", df, partition, lin,
                                     inputs=input_versions(wh, partition, "video_segments"))
         writes.add(key, result, efficiency=efficiencies[-1], day_status=status[0])
-        checks.add(wh, key, partition, recording_efficiency_problems(
-            wh.read_partition("recording_efficiency", partition)))
+        checks.add(wh, key, partition, recording_efficiency_problems)
     extra = {"efficiency": efficiencies[0]} if len(efficiencies) == 1 else {}
     return writes.result(checks.results(), **extra)
 

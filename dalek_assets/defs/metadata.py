@@ -82,7 +82,7 @@ class PartitionWrites:
         orchestration-overhead benchmark subtracts from the run's)."""
         check_results = list(check_results)
         extra = {"compute_s": round(time.perf_counter() - self.started, 3),
-                 "view_pending": any(getattr(r, "view_pending", False) for r in self.results),
+                 "view_pending": any(r.view_pending for r in self.results),
                  **extra}
         if len(self.results) == 1:
             only = self.results[0]

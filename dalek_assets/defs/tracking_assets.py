@@ -8,7 +8,6 @@ from dalek_assets.defs.checks import RunChecks, partition_check_specs
 from dalek_assets.defs.metadata import PartitionWrites, input_versions, lineage
 from dalek_assets.defs.partitions import camera_day_partitions, split_camera_day
 from dalek_assets.defs.resources import SiteResource, TrackerResource, WarehouseResource
-from dalek_assets.ids import in_block
 from dalek_assets.ingest.schedule import local_day_bounds
 from dalek_assets.reconstruction.tracking import track_camera_day
 from dalek_assets.reconstruction.trajectories import summarize_tracks
@@ -41,17 +40,13 @@ def tracks(context: dg.AssetExecutionContext, site: SiteResource, warehouse: War
         all_ids = det["detection_id"]
         points = track_camera_day(det, segs, camera, day, local_day_bounds(day, cfg.tz)[0],
                                   cfg.archive.fps, tracker.params())
-        if len(points) and not in_block(points["track_id"], camera, day).all():
-            raise dg.Failure(f"camera {camera} {day}: more tracks than the camera-day's id block "
-                             "holds; their ids would collide with the next day's. Not written.")
         points["source"] = wh.source_of("detections", partition)
         writes.add(key, wh.write_partition(
             "tracks", points, partition, lin,
             inputs=input_versions(wh, partition, "detections", "video_segments")))
         cam = cfg.camera(camera)
-        checks.add(wh, key, partition, tracks_problems(
-            wh.read_partition("tracks", partition), camera, day, cam.width, cam.height,
-            *local_day_bounds(day, cfg.tz), detection_ids=all_ids))
+        checks.add(wh, key, partition, tracks_problems, camera, day, cam.width, cam.height,
+                   *local_day_bounds(day, cfg.tz), detection_ids=all_ids)
     return writes.result(checks.results())
 
 
@@ -80,6 +75,5 @@ def trajectories(context: dg.AssetExecutionContext, site: SiteResource,
         summary["source"] = wh.source_of("tracks", partition)
         writes.add(key, wh.write_partition("trajectories", summary, partition, lin,
                                            inputs=input_versions(wh, partition, "tracks")))
-        checks.add(wh, key, partition, trajectories_problems(
-            wh.read_partition("trajectories", partition), points["track_id"].unique()))
+        checks.add(wh, key, partition, trajectories_problems, points["track_id"].unique())
     return writes.result(checks.results())

@@ -34,7 +34,7 @@ from datetime import date, datetime
 import numpy as np
 import pandas as pd
 
-from dalek_assets.ids import camera_day_id_base
+from dalek_assets.ids import camera_day_id_base, require_in_block
 from dalek_assets.reconstruction.sort import Sort, SortParams
 
 TRACK_POINT_COLUMNS = [
@@ -111,6 +111,8 @@ def track_camera_day(
     if not out:
         return pd.DataFrame(columns=TRACK_POINT_COLUMNS).astype({"masked": bool})
     arr = np.concatenate(out)
+    numbers = arr[:, 0].astype(np.int64) - base
+    require_in_block(camera, day, int(numbers.min()), int(numbers.max()))
     det_rows = arr[:, 1].astype(np.int64)
     points = pd.DataFrame({
         "track_id": arr[:, 0].astype(np.int64),

@@ -33,7 +33,7 @@ pixels, take a few seconds: :func:`~dalek_assets.synthetic.archive.plan_archive`
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from datetime import date, timedelta
 
 
@@ -254,6 +254,19 @@ def upper_bound_frames(preset: Preset, fps: float = 10.0) -> int:
 
 ALL_CAMERAS = (1, 2, 3, 4, 5, 6, 7, 8)
 
+_LABELED = Preset(
+    name="labeled",
+    cameras=ALL_CAMERAS,
+    first_day=date(2024, 1, 8),
+    n_days=3,
+    hours=(0, 12, 18),
+    segments_per_hour=1,
+    segment_seconds=300,
+    faults=FaultRates(gap_per_day=0.0, missing=0.0, empty=0.0, truncated=0.0, corrupt=0.0),
+    slot_choice="first",
+)
+
+
 PRESETS: dict[str, Preset] = {
     # The paper's manual dataset sampled midnight, noon and 6 PM (January 2024); camera 1 is off
     # 13:00-20:59 local, so its 18 h sample is (correctly) never recorded.
@@ -279,38 +292,21 @@ PRESETS: dict[str, Preset] = {
     # Benchmark dataset (a), like the paper's hand-labeled set: per camera, the five-minute
     # videos starting at midnight, noon and 6 PM local time ("first" slot of those hours), on a
     # few January days, without file faults; the ground truth is in truth/.
-    "labeled": Preset(
-        name="labeled",
-        cameras=ALL_CAMERAS,
-        first_day=date(2024, 1, 8),
-        n_days=3,
-        hours=(0, 12, 18),
-        segments_per_hour=1,
-        segment_seconds=300,
-        faults=FaultRates(gap_per_day=0.0, missing=0.0, empty=0.0, truncated=0.0, corrupt=0.0),
-        slot_choice="first",
-    ),
+    "labeled": _LABELED,
     # The labeled set shifted away from everything the packaged detector trained on (its frames
     # share the renderer, the mp4v codec and the labeler with "labeled"): Motion JPEG instead
     # of mp4v (no H.264 encoder in opencv-python-headless here), noisier, more vignetted, a
     # brighter sky at lower gain (object contrasts x 0.75), a harsher weather mix, the FFC square
     # in colour; synthetic/shifted.py adds another treeline (seed) and labels it.
-    "labeled-shifted": Preset(
+    "labeled-shifted": replace(
+        _LABELED,
         name="labeled-shifted",
-        cameras=ALL_CAMERAS,
-        first_day=date(2024, 1, 8),
-        n_days=3,
-        hours=(0, 12, 18),
-        segments_per_hour=1,
-        segment_seconds=300,
-        faults=FaultRates(gap_per_day=0.0, missing=0.0, empty=0.0, truncated=0.0, corrupt=0.0),
         sky=SkyParams(level=(95.0, 160.0), vignetting=(0.30, 0.45), noise_std=(2.0, 3.0)),
         ffc=FFCParams(colour_bgr=(0, 255, 0)),
         scene=SceneParams(
             aircraft_dn=(60.0, 120.0), bird_dn=(22.5, 52.5), leaf_dn=(7.5, 22.5),
             cloud_dn=(2.25, 7.5), moon_dn=90.0, tree_dn=(15.0, 33.75),
         ),
-        slot_choice="first",
         codec="mjpa",
         weather=WeatherShift(humidity_add_pct=15.0, precipitation_scale=2.0,
                              visibility_scale=0.5, cloud_add_pct=25.0),

@@ -148,13 +148,13 @@ def tracks_problems(df: pd.DataFrame, camera: int, day: date, width: int, height
                     day_start: datetime, day_end: datetime,
                     detection_ids: Iterable[int]) -> dict[str, list[str]]:
     n = len(df)
-    pairs = df["track_id"].astype(str) + "@" + df["frame"].astype(str)
-    keys = _problem("duplicate (track, frame) points", _duplicates(pairs), n)
+    twice = df.loc[df.duplicated(["track_id", "frame"]), ["track_id", "frame"]]
+    keys = _problem("duplicate (track, frame) points",
+                    [f"{t}@{f}" for t, f in twice.itertuples(index=False)], n)
     keys += _problem("track ids outside the camera-day's id block",
                      df.loc[~in_block(df["track_id"], camera, day), "track_id"].unique(), n)
-    known = pd.Index(pd.Series(list(detection_ids), dtype="int64"))
     keys += _problem("detection ids missing from detections",
-                     df.loc[~df["detection_id"].isin(known), "detection_id"], n)
+                     df.loc[~df["detection_id"].isin(detection_ids), "detection_id"], n)
     ranges = _problem("track boxes not finite", df.index[
         ~np.isfinite(df[["x1", "y1", "x2", "y2"]].to_numpy(np.float64)).all(axis=1)], n)
     ranges += _problem("timestamps outside the local day",
