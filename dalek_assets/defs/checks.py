@@ -15,7 +15,6 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import dagster as dg
-import pandas as pd
 import pyarrow.parquet as pq
 
 from dalek_assets.defs.resources import ArchiveResource, SiteResource, WarehouseResource
@@ -30,7 +29,8 @@ PARTITION_CHECKS = {
               "non-negative counts, durations and efficiencies.",
 }
 
-#: asset -> the upstream tables whose partitions it is built from (same camera-day).
+#: asset -> the upstream tables whose partitions it is built from (same camera-day): what each
+#: partition records as its inputs, and what ``inputs_unchanged`` compares.
 UPSTREAM = {
     "recording_efficiency": ("video_segments",),
     "detections": ("video_segments",),
@@ -54,7 +54,7 @@ class RunChecks:
         self.problems: dict[str, list[str]] = {name: [] for name in PARTITION_CHECKS}
 
     def add(self, wh: Warehouse, partition_key: str, partition: dict,
-            problems_of: Callable[..., dict[str, list[str]]], *args, **kwargs) -> pd.DataFrame:
+            problems_of: Callable[..., dict[str, list[str]]], *args, **kwargs) -> None:
         """Check one partition as stored (read once): its schema here, and
         ``problems_of(rows, *args, **kwargs)`` (the ``keys`` and ``ranges`` problems)."""
         self.partitions += 1
@@ -64,7 +64,6 @@ class RunChecks:
                  **problems_of(df, *args, **kwargs)}
         for name, items in found.items():
             self.problems[name] += [f"{partition_key}: {p}" for p in items]
-        return df
 
     def results(self) -> list[dg.AssetCheckResult]:
         return [

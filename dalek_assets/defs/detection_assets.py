@@ -57,7 +57,7 @@ def detections(context: dg.AssetExecutionContext, site: SiteResource, archive: A
             stats[k] += int(summary[k].sum())
         for row in summary[summary["error"] != ""].itertuples():
             context.log.warning(f"camera {camera} {day}: {row.segment}: {row.error}")
-        inputs = input_versions(wh, partition, "video_segments")
+        inputs = input_versions(wh, partition, "detections")
         det_writes.add(key, wh.write_partition("detections", det, partition, lin, inputs=inputs))
         seg_writes.add(key, wh.write_partition("detection_segments", summary, partition, lin,
                                                inputs=inputs))

@@ -90,7 +90,7 @@ def recording_efficiency(
                            source=wh.source_of("video_segments", partition), status=status)
         efficiencies.append(float(df["efficiency"].iloc[0]))
         result = wh.write_partition("recording_efficiency", df, partition, lin,
-                                    inputs=input_versions(wh, partition, "video_segments"))
+                                    inputs=input_versions(wh, partition, "recording_efficiency"))
         writes.add(key, result, efficiency=efficiencies[-1], day_status=status[0])
         checks.add(wh, key, partition, recording_efficiency_problems)
     extra = {"efficiency": efficiencies[0]} if len(efficiencies) == 1 else {}

@@ -30,10 +30,12 @@ def lineage(context: dg.AssetExecutionContext) -> Lineage:
     return Lineage(run_id=context.run.run_id, code_version=version)
 
 
-def input_versions(wh: Warehouse, partition: dict, *tables: str) -> dict[str, str]:
-    """Current data version of each upstream partition, recorded in the partition built from
-    them (what the ``inputs_unchanged`` checks compare later)."""
-    infos = {t: wh.partition_info(t, partition) for t in tables}
+def input_versions(wh: Warehouse, partition: dict, asset: str) -> dict[str, str]:
+    """Current data version of each upstream partition of ``asset`` (``checks.UPSTREAM``),
+    recorded in the partition built from them: what ``inputs_unchanged`` compares later."""
+    from dalek_assets.defs.checks import UPSTREAM
+
+    infos = {t: wh.partition_info(t, partition) for t in UPSTREAM[asset]}
     return {t: info["data_version"] for t, info in infos.items() if info}
 
 

@@ -43,7 +43,7 @@ def tracks(context: dg.AssetExecutionContext, site: SiteResource, warehouse: War
         points["source"] = wh.source_of("detections", partition)
         writes.add(key, wh.write_partition(
             "tracks", points, partition, lin,
-            inputs=input_versions(wh, partition, "detections", "video_segments")))
+            inputs=input_versions(wh, partition, "tracks")))
         cam = cfg.camera(camera)
         checks.add(wh, key, partition, tracks_problems, camera, day, cam.width, cam.height,
                    *local_day_bounds(day, cfg.tz), detection_ids=all_ids)
@@ -74,6 +74,6 @@ def trajectories(context: dg.AssetExecutionContext, site: SiteResource,
         summary = summarize_tracks(points, models[camera])
         summary["source"] = wh.source_of("tracks", partition)
         writes.add(key, wh.write_partition("trajectories", summary, partition, lin,
-                                           inputs=input_versions(wh, partition, "tracks")))
+                                           inputs=input_versions(wh, partition, "trajectories")))
         checks.add(wh, key, partition, trajectories_problems, points["track_id"].unique())
     return writes.result(checks.results())
