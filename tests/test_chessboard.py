@@ -1,4 +1,6 @@
-"""Synthetic chessboard views (paper, "Intrinsic Calibration"): OpenCV recovers the true camera."""
+"""Synthetic chessboard views (paper, "Intrinsic Calibration"): the rendered boards are what
+the truth says, and the pipeline's calibration (:mod:`dalek_assets.calibration.intrinsic`)
+recovers the true camera from them in memory (tests/test_intrinsic.py: from files)."""
 
 from __future__ import annotations
 
@@ -9,13 +11,9 @@ import numpy as np
 import pytest
 
 from dalek_assets.calibration.camera import CameraModel
+from dalek_assets.calibration.intrinsic import board_object_points, calibrate_views
 from dalek_assets.site import load_site
-from dalek_assets.synthetic.chessboard import (
-    board_object_points,
-    calibrate_views,
-    render_chessboard_views,
-    write_chessboard_set,
-)
+from dalek_assets.synthetic.chessboard import render_chessboard_views, write_chessboard_set
 
 SITE = load_site()
 
@@ -46,17 +44,18 @@ def test_views_shape_and_truth_inside_image(views, camera3):
 
 def test_opencv_calibration_recovers_the_truth(views, camera3):
     res = calibrate_views([v[0] for v in views])
-    assert res.n_views >= 14
+    assert res.n_views >= 14 and len(res.rejected) == 15 - res.n_views
     K, truth = res.K, camera3.K
-    assert abs(K[0, 0] / truth[0, 0] - 1) < 0.01
-    assert abs(K[1, 1] / truth[1, 1] - 1) < 0.01
-    assert abs(K[0, 2] - truth[0, 2]) < 2.0
-    assert abs(K[1, 2] - truth[1, 2]) < 2.0
-    assert abs(res.dist[0] - camera3.dist[0]) < 0.02
-    assert res.rms_px < 0.5
-    # Detected corners sit on the true projections (either corner order OpenCV may pick).
-    for (_, _, true_pts), found in zip(views, res.corners, strict=True):
-        if found is None:
+    assert abs(K[0, 0] / truth[0, 0] - 1) < 0.005
+    assert abs(K[1, 1] / truth[1, 1] - 1) < 0.005
+    assert abs(K[0, 2] - truth[0, 2]) < 1.0
+    assert abs(K[1, 2] - truth[1, 2]) < 1.0
+    assert abs(res.dist[0] - camera3.dist[0]) < 0.01
+    assert res.rms_px < 0.3
+    # Detected corners of the views used sit on the true projections (either corner order).
+    used = set(res.used)
+    for k, ((_, _, true_pts), found) in enumerate(zip(views, res.corners, strict=True)):
+        if f"view_{k:03d}" not in used:
             continue
         err = min(np.abs(found - true_pts).max(), np.abs(found[::-1] - true_pts).max())
         assert err < 0.5

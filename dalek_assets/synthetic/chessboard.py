@@ -5,6 +5,8 @@ chessboard method (Zhang), using a chessboard cut out of a metal sheet, cooled t
 mounted on insulating spacers in front of a metal plate heated to 50 C, held by a handle and moved
 to cover the field of view. This module renders such views through a :class:`CameraModel` whose
 K and distortion are the truth, so the calibration code can be checked against known numbers.
+The calibration itself is pipeline code (:mod:`dalek_assets.calibration.intrinsic`): the
+simulator renders boards and imports it only for the self-check of :func:`chessboard_main`.
 
 Rendering is exact inverse mapping, not warping a template: every image pixel (supersampled 3 x
 3) is mapped back through the inverse camera model (:meth:`CameraModel.pixel_to_ray`, which
@@ -30,13 +32,18 @@ from __future__ import annotations
 import json
 import math
 import os
-from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
 import numpy as np
 
 from dalek_assets.calibration.camera import CameraModel
+from dalek_assets.calibration.intrinsic import (
+    DEFAULT_PATTERN,
+    DEFAULT_SQUARE_M,
+    board_object_points,
+    calibrate_folder,
+)
 from dalek_assets.calibration.rotation import rotation_from_rvec, rvec_from_rotation
 from dalek_assets.site import SiteConfig, load_site
 
@@ -44,17 +51,13 @@ __all__ = [
     "DEFAULT_PATTERN",
     "DEFAULT_SQUARE_M",
     "DEFAULT_VIEWS",
-    "CalibrationResult",
     "board_object_points",
-    "calibrate_views",
     "chessboard_main",
     "render_chessboard_views",
     "sample_board_poses",
     "write_chessboard_set",
 ]
 
-DEFAULT_PATTERN = (9, 6)  # inner corners (per row, per column), OpenCV's patternSize
-DEFAULT_SQUARE_M = 0.05
 DEFAULT_VIEWS = 20
 TRUTH_FILE = "truth.json"
 
@@ -67,15 +70,6 @@ _TILT_DEG = (10.0, 45.0)
 _ROLL_DEG = 30.0
 _MAX_TRIES = 500
 _POSES, _PIXELS = 0, 1
-
-
-def board_object_points(pattern=DEFAULT_PATTERN, square_m: float = DEFAULT_SQUARE_M) -> np.ndarray:
-    """Inner-corner coordinates on the board (z = 0), float32 (N, 3), in OpenCV's order (row by
-    row, x fastest), the ``objectPoints`` of ``cv2.calibrateCamera``."""
-    cols, rows = pattern
-    pts = np.zeros((rows * cols, 3), np.float32)
-    pts[:, :2] = np.mgrid[0:cols, 0:rows].T.reshape(-1, 2) * np.float32(square_m)
-    return pts
 
 
 def _rot(axis: np.ndarray, angle: float) -> np.ndarray:
@@ -218,43 +212,6 @@ def render_chessboard_views(
     return [v[:3] for v in _render(camera_model, n_views, seed, pattern, square_m)]
 
 
-@dataclass(frozen=True)
-class CalibrationResult:
-    """What :func:`calibrate_views` recovered (K 3x3, distortion as OpenCV returns it)."""
-
-    rms_px: float
-    K: np.ndarray
-    dist: np.ndarray
-    n_views: int
-    corners: tuple[np.ndarray | None, ...]  # detected (N, 2) per view, None where not found
-
-
-def calibrate_views(
-    images, pattern=DEFAULT_PATTERN, square_m: float = DEFAULT_SQUARE_M, flags: int = 0
-) -> CalibrationResult:
-    """The paper's lab procedure in OpenCV: ``findChessboardCorners`` + ``cornerSubPix`` on every
-    view, then ``calibrateCamera`` on the views where the board was found."""
-    objp = board_object_points(pattern, square_m)
-    criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 50, 1e-4)
-    find = cv2.CALIB_CB_ADAPTIVE_THRESH + cv2.CALIB_CB_NORMALIZE_IMAGE
-    obj, img_pts, found = [], [], []
-    size = None
-    for img in images:
-        size = (img.shape[1], img.shape[0])
-        ok, corners = cv2.findChessboardCorners(img, tuple(pattern), flags=find)
-        if not ok:
-            found.append(None)
-            continue
-        corners = cv2.cornerSubPix(img, corners, (5, 5), (-1, -1), criteria)
-        obj.append(objp)
-        img_pts.append(corners)
-        found.append(corners.reshape(-1, 2).astype(float))
-    if len(obj) < 3:
-        raise RuntimeError(f"the board was found in only {len(obj)} of {len(found)} views")
-    rms, K, dist, _, _ = cv2.calibrateCamera(obj, img_pts, size, None, None, flags=flags)
-    return CalibrationResult(float(rms), K, dist.reshape(-1), len(obj), tuple(found))
-
-
 def _site(site) -> SiteConfig:
     return site if isinstance(site, SiteConfig) else load_site(site)
 
@@ -311,17 +268,17 @@ def write_chessboard_set(
 
 def chessboard_main(out: Path, n_views: int = DEFAULT_VIEWS, seed: int = 0) -> str:
     """CLI entry (``dalek dataset chessboards``): a set per camera of the site in
-    ``out/cam<id>/``, each checked by calibrating it; returns a one-paragraph summary."""
+    ``out/cam<id>/``, each checked by calibrating it with the pipeline's procedure
+    (:func:`~dalek_assets.calibration.intrinsic.calibrate_folder`, what ``dalek calibrate
+    intrinsic`` runs); returns a one-paragraph summary."""
     site = load_site()
     out = Path(out)
     worst = {"fx": 0.0, "c": 0.0, "k1": 0.0, "rms": 0.0}
+    used = []
     for cam in site.cameras:
         write_chessboard_set(out / f"cam{cam.id}", cam.id, n_views, seed, site)
-        images = [
-            cv2.imread(str(p), cv2.IMREAD_GRAYSCALE)
-            for p in sorted((out / f"cam{cam.id}").glob("view_*.png"))
-        ]
-        res = calibrate_views(images)
+        res = calibrate_folder(out / f"cam{cam.id}", cam.width, cam.height)
+        used.append(res.n_views)
         worst["fx"] = max(worst["fx"], *(abs(res.K[i, i] / cam.K[i, i] - 1) for i in (0, 1)))
         worst["c"] = max(worst["c"], *(abs(res.K[i, 2] - cam.K[i, 2]) for i in (0, 1)))
         worst["k1"] = max(worst["k1"], abs(res.dist[0] - cam.distortion[0]))
@@ -330,7 +287,8 @@ def chessboard_main(out: Path, n_views: int = DEFAULT_VIEWS, seed: int = 0) -> s
         f"chessboard sets (seed {seed}) in {out}: {len(site.cameras)} cameras x {n_views} views "
         f"of a {DEFAULT_PATTERN[0]}x{DEFAULT_PATTERN[1]}-corner board with "
         f"{DEFAULT_SQUARE_M * 1000:.0f} mm squares (cam<id>/view_NNN.png + {TRUTH_FILE} with K, "
-        f"distortion and per-view poses). OpenCV calibration of each set recovers the truth to "
-        f"worst |dfx/fx|, |dfy/fy| {100 * worst['fx']:.2f} %, |dc| {worst['c']:.2f} px, "
-        f"|dk1| {worst['k1']:.4f}, RMS reprojection {worst['rms']:.3f} px."
+        f"distortion and per-view poses). The intrinsic calibration of each set ({min(used)}-"
+        f"{max(used)} views used) recovers the truth to worst |dfx/fx|, |dfy/fy| "
+        f"{100 * worst['fx']:.3f} %, |dc| {worst['c']:.2f} px, |dk1| {worst['k1']:.4f}, RMS "
+        f"reprojection {worst['rms']:.3f} px."
     )

@@ -26,14 +26,13 @@ Every draw is ``np.random.default_rng([seed, stream, camera, ...])``.
 
 from __future__ import annotations
 
-import math
 from datetime import date, datetime
 from functools import lru_cache
 
-import cv2
 import numpy as np
 
 from dalek_assets.calibration.camera import CameraModel
+from dalek_assets.calibration.rotation import world_to_camera_rotation
 from dalek_assets.site import SiteConfig
 from dalek_assets.synthetic.presets import OrientationParams, Preset
 
@@ -107,24 +106,6 @@ def true_orientation(
     return float(az), float(el), float(roll)
 
 
-def _moved_mask(nominal: CameraModel, true: CameraModel) -> np.ndarray:
-    """The nominal treeline mask as the re-pointed camera sees it (the trees do not move).
-
-    For each pixel of the true camera: its viewing direction, then the nominal camera's pixel
-    of that direction, then the nominal mask there (nearest; edge replicated outside the image).
-    """
-    h, w = true.height, true.width
-    v, u = np.mgrid[0:h, 0:w].astype(float)
-    rays = true.pixel_to_enu_ray(u, v)  # (h, w, 3) unit ENU directions
-    cam = rays @ nominal.R.T  # directions in the nominal camera frame (t ignored: directions)
-    uv = nominal.ray_to_pixel(cam)
-    mx = np.nan_to_num(uv[..., 0], nan=-1e4).astype(np.float32)
-    my = np.nan_to_num(uv[..., 1], nan=1e4).astype(np.float32)
-    src = nominal.mask.astype(np.uint8) * 255
-    out = cv2.remap(src, mx, my, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
-    return out > 127
-
-
 @lru_cache(maxsize=64)
 def _true_model_cached(
     site: SiteConfig, camera: int, day: date, seed: int, p: OrientationParams, first: date | None
@@ -132,10 +113,7 @@ def _true_model_cached(
     cfg = site.camera(camera)
     nominal = CameraModel.from_config(cfg, site)
     az, el, roll = true_orientation(site, camera, day, seed, p, first_day=first)
-    true = nominal.with_orientation(az, el, roll)
-    if math.isclose(float(np.abs(true.R - nominal.R).max()), 0.0, abs_tol=1e-12):
-        return true
-    return true.with_mask(_moved_mask(nominal, true))
+    return nominal.reoriented(world_to_camera_rotation(az, el, roll))
 
 
 def true_camera_model(

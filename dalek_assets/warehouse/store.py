@@ -91,14 +91,22 @@ class WarehouseLockedError(RuntimeError):
     """The DuckDB catalogue file stayed locked by another process beyond the retry budget."""
 
 
-def _partition_value(key: str, value) -> str:
-    if key == "day":
+def _partition_value(field: pa.Field, value) -> str:
+    """A partition key as its hive folder writes it: ISO dates, integers, or a plain name."""
+    if pa.types.is_date(field.type):
         return value.isoformat() if isinstance(value, date) else str(date.fromisoformat(str(value)))
+    if pa.types.is_string(field.type):
+        text = str(value)
+        if not text or any(c in text for c in "/\\=") or text.startswith("."):
+            raise ValueError(f"partition key {field.name}={text!r} is not a plain name")
+        return text
     return str(int(value))
 
 
-def _typed_value(key: str, text: str) -> object:
-    return date.fromisoformat(text) if key == "day" else int(text)
+def _typed_value(field: pa.Field, text: str) -> object:
+    if pa.types.is_date(field.type):
+        return date.fromisoformat(text)
+    return text if pa.types.is_string(field.type) else int(text)
 
 
 def data_version_of(table: pa.Table) -> str:
@@ -143,7 +151,7 @@ class Warehouse:
         for field in keys:
             if field.name not in partition:
                 raise KeyError(f"table {table} is partitioned by {[f.name for f in keys]}")
-            path = path / f"{field.name}={_partition_value(field.name, partition[field.name])}"
+            path = path / f"{field.name}={_partition_value(field, partition[field.name])}"
         return path
 
     def partition_path(self, table: str, partition: Mapping[str, object]) -> Path:
@@ -169,10 +177,7 @@ class Warehouse:
         columns = {}
         for field in keys:
             value = partition[field.name]
-            if field.name == "day":
-                value = date.fromisoformat(_partition_value("day", value))
-            else:
-                value = int(value)
+            value = _typed_value(field, _partition_value(field, value))
             columns[field.name] = pa.array([value] * n, type=field.type)
         for field in data:
             columns[field.name] = pa.array(df[field.name], type=field.type, from_pandas=True)
@@ -252,7 +257,8 @@ class Warehouse:
     def partitions(self, table: str) -> list[dict]:
         """The partition keys of every file of ``table``, from the hive paths (sorted), typed
         as the writer takes them: ``{"camera": int, "day": date}``."""
-        keys = [f.name for f in TABLES[table][0]]
+        fields = {f.name: f for f in TABLES[table][0]}
+        keys = list(fields)
         found = []
         for path in (self.root / table).glob("/".join(["*"] * len(keys) + [PARTITION_FILE])):
             parts = path.relative_to(self.root / table).parts[:-1]
@@ -260,7 +266,7 @@ class Warehouse:
             if [k for k, *_ in pairs] != keys or any(len(p) != 2 for p in pairs):
                 continue
             try:
-                found.append({k: _typed_value(k, v) for k, v in pairs})
+                found.append({k: _typed_value(fields[k], v) for k, v in pairs})
             except ValueError:
                 continue  # not a partition this writer made
         return sorted(found, key=lambda d: [d[k] for k in keys])
