@@ -10,6 +10,9 @@
     dalek dataset labeled-frames|synthetic-videos|chessboards --out DIR --seed N
     dalek dataset adsb-labels --out DIR [--cameras 1,2 --days D1,D2]   YOLO set from ADS-B
     dalek adsb project STATES... --site SITE.toml --out FILE.parquet
+    dalek calibrate intrinsic DIR --camera N [--json] [--dry-run]
+    dalek calibration list [--camera N --day D] | adopt CAMERA WEEK [--valid-from D]
+    dalek thermal --paper [--json] | fit GRID.csv | simulate OUT.csv | tau | invert
     dalek adsb record [--source opensky|dump1090 ...]   live traffic -> ARCHIVE/opensky/
     dalek report adsb --out DIR                 acceptance / efficiency figures and tables
     dalek demo                                  simulate + materialize everything, then report
@@ -252,6 +255,23 @@ def build_parser() -> argparse.ArgumentParser:
     q = ad.add_parser("record", help="append live OpenSky/dump1090 traffic to opensky/ files")
     adsb_recorder.add_arguments(q)
     q.set_defaults(func=adsb_recorder.run)
+
+    from dalek_assets.calibration import intrinsic_cli, registry_cli
+
+    p = sub.add_parser("calibrate", help="run a calibration procedure")
+    cs = p.add_subparsers(dest="calibrate_command", required=True)
+    q = cs.add_parser("intrinsic",
+                      help="chessboard intrinsics of one camera -> a new calibrations version")
+    intrinsic_cli.add_arguments(q)
+    q.set_defaults(func=intrinsic_cli.run)
+
+    p = sub.add_parser("calibration", help="calibration versions: list, adopt a weekly refit")
+    registry_cli.add_arguments(p)
+
+    from dalek_assets.calibration import thermal_cli
+
+    p = sub.add_parser("thermal", help="thermal calibration and the paper's worked example")
+    thermal_cli.add_arguments(p)
 
     p = sub.add_parser("report", help="write a report's figures and tables")
     rp = p.add_subparsers(dest="report", required=True)

@@ -23,6 +23,7 @@ from dalek_assets.defs.adsb_assets import (
     weather_hourly,
 )
 from dalek_assets.defs.adsb_live import ADSB_LIVE_JOBS, ADSB_LIVE_SCHEDULES, adsb_live_resources
+from dalek_assets.defs.calibration_assets import extrinsic_refit
 from dalek_assets.defs.checks import freshness_checks
 from dalek_assets.defs.detection_assets import detections
 from dalek_assets.defs.ingest_assets import recording_efficiency, video_segments
@@ -32,12 +33,15 @@ from dalek_assets.defs.schedules import (
     daily_camera_day_schedule,
     daily_site_day_schedule,
     site_day_job,
+    weekly_refit_job,
+    weekly_refit_schedule,
 )
 from dalek_assets.defs.tracking_assets import tracks, trajectories
 from dalek_assets.defs.versions import asset_code_versions
 
 ASSETS = (video_segments, recording_efficiency, detections, tracks, trajectories,
-          adsb_states, weather_hourly, adsb_projections, adsb_matches, acceptance_efficiency)
+          adsb_states, weather_hourly, adsb_projections, adsb_matches, acceptance_efficiency,
+          extrinsic_refit)
 
 
 def versioned_assets(resources: Mapping[str, object]) -> list[dg.AssetsDefinition]:
@@ -55,8 +59,9 @@ def build_definitions(resources: Mapping[str, object] | None = None) -> dg.Defin
     return dg.Definitions(
         assets=versioned_assets(resources),
         asset_checks=[*freshness_checks(), *FILE_CHECKS],
-        jobs=[site_day_job, camera_day_job, *ADSB_LIVE_JOBS],
-        schedules=[daily_site_day_schedule, daily_camera_day_schedule, *ADSB_LIVE_SCHEDULES],
+        jobs=[site_day_job, camera_day_job, weekly_refit_job, *ADSB_LIVE_JOBS],
+        schedules=[daily_site_day_schedule, daily_camera_day_schedule, weekly_refit_schedule,
+                   *ADSB_LIVE_SCHEDULES],
         resources=resources,
         executor=dg.in_process_executor,
     )

@@ -13,11 +13,18 @@ import shlex
 import sys
 import time
 from collections.abc import Iterator
+from datetime import timedelta
 from pathlib import Path
 
 import dagster as dg
 
-from dalek_assets.defs.partitions import camera_day_key, camera_day_partitions, day_partitions
+from dalek_assets.defs.partitions import (
+    camera_day_key,
+    camera_day_partitions,
+    camera_week_key,
+    camera_week_partitions,
+    day_partitions,
+)
 from dalek_assets.defs.resources import ArchiveResource, WarehouseResource, default_resources
 from dalek_assets.paths import default_warehouse, project_root
 from dalek_assets.synthetic.archive import simulate_archive
@@ -58,8 +65,9 @@ def materialize_archive(defs: dg.Definitions, cameras, days, instance: dg.Dagste
                         **kwargs) -> Iterator[tuple[str, dg.ExecuteInProcessResult, float]]:
     """Materialize every asset of ``defs`` for ``cameras`` x ``days``, one run per partition,
     in dependency order: each day's site-wide assets (the camera-days' ADS-B projections read
-    them), then every camera-day, then the archive-wide ones. Yields (what, result, seconds);
-    ``kwargs`` go to ``dg.materialize`` (run_config, tags, raise_on_error ...)."""
+    them), then every camera-day, then each camera-week's extrinsic refit, then the archive-wide
+    ones. Yields (what, result, seconds); ``kwargs`` go to ``dg.materialize`` (run_config,
+    tags, raise_on_error ...)."""
     assets = [*defs.assets, *defs.asset_checks]
 
     def of(partitions_def):
@@ -69,6 +77,9 @@ def materialize_archive(defs: dg.Definitions, cameras, days, instance: dg.Dagste
     runs = [(f"day {d} (ADS-B, weather)", of(day_partitions), d.isoformat()) for d in days]
     runs += [(f"camera-day {camera_day_key(c, d)}", of(camera_day_partitions),
               str(camera_day_key(c, d))) for c in cameras for d in days]
+    weeks = sorted({d - timedelta(days=d.weekday()) for d in days})
+    runs += [(f"camera-week {camera_week_key(c, w)} (extrinsic refit)", of(camera_week_partitions),
+              str(camera_week_key(c, w))) for c in cameras for w in weeks]
     runs.append(("the archive-wide ADS-B acceptance", of(None), None))
     for label, selection, key in runs:
         t = time.monotonic()
@@ -110,6 +121,8 @@ def run_demo(seed: int, archive: Path, warehouse: Path) -> int:
         "group by all order by all",
         "select quantity, k, n, round(value, 3) as value, round(cp_lo, 3) as cp68_lo, "
         "round(cp_hi, 3) as cp68_hi from acceptance_efficiency order by all",
+        "select camera, week, status, n_aircraft, n_points, round(yaw_deg, 3) as yaw_deg, "
+        "round(yaw_err_deg, 3) as yaw_err_deg, alarm from extrinsic_refit order by all",
         "select lo as km_from, hi as km_to, in_range, viewable, recorded, detected, "
         "round(acceptance, 3) as acceptance, round(efficiency, 3) as efficiency "
         "from acceptance_binned where variable = 'slant_range_km' and in_range > 0 "

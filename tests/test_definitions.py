@@ -67,3 +67,27 @@ def test_site_day_schedule_requests_yesterday_and_the_adsb_graph_maps_days():
         camera_day_partitions, graph.get(dg.AssetKey("adsb_states")).partitions_def)
     assert list(upstream.partitions_subset.get_partition_keys()) == ["2024-03-10"]
     assert graph.get(dg.AssetKey("acceptance_efficiency")).partitions_def is None
+
+
+def test_weekly_refit_schedule_and_the_week_reads_its_seven_camera_days():
+    from dalek_assets.defs.partitions import camera_week_partitions
+
+    repo = defs.get_repository_def()
+    schedule = repo.get_schedule_def("weekly_refit_schedule")
+    when = datetime(2024, 1, 15, 9, 0, tzinfo=ZoneInfo("America/New_York"))  # a Monday
+    with dg.instance_for_test() as instance:
+        ctx = dg.build_schedule_context(
+            instance=instance, scheduled_execution_time=when, repository_def=repo
+        )
+        requests = list(schedule.evaluate_tick(ctx).run_requests)
+    assert sorted(r.partition_key for r in requests) == [f"{c}|2024-01-08" for c in range(1, 9)]
+    graph = repo.asset_graph
+    mapping = graph.get_partition_mapping(dg.AssetKey("extrinsic_refit"),
+                                          dg.AssetKey("detections"))
+    upstream = mapping.get_upstream_mapped_partitions_result_for_partitions(
+        camera_week_partitions.subset_with_partition_keys(["3|2024-01-08"]),
+        camera_week_partitions, camera_day_partitions)
+    assert sorted(upstream.partitions_subset.get_partition_keys()) == [
+        f"3|2024-01-{d:02d}" for d in range(8, 15)]
+    checks = {k.name for k in graph.get(dg.AssetKey("extrinsic_refit")).check_keys}
+    assert "orientation_alarm" in checks

@@ -52,6 +52,9 @@ def test_demo_materializes_every_simulated_file(tmp_path):
             done = instance.get_materialized_partitions(dg.AssetKey(asset))
             assert sorted(done) == [d.isoformat() for d in manifest.days], (asset, done)
         assert instance.get_latest_materialization_event(dg.AssetKey("acceptance_efficiency"))
+        # the weekly refit ran for each camera's week (2024-01-15 is a Monday)
+        weeks = instance.get_materialized_partitions(dg.AssetKey("extrinsic_refit"))
+        assert weeks == {f"{c}|2024-01-15" for c in manifest.cameras}, weeks
     # The ADS-B evaluation ran end to end and the report reads it back (items 6 and 9).
     quantities = dict(r.split(",", 1) for r in sql(
         "select quantity, k || '/' || n from acceptance_efficiency"))

@@ -3,7 +3,8 @@
 Adopting is the explicit, recorded step between a weekly refit and the projections (paper,
 "Monitoring Camera Orientation Changes": the refit "can be used ... to trigger an alarm"; what
 is done about it is a person's decision). ``adopt`` copies the refit's rotation into a new
-extrinsic version of ``calibrations`` valid from the week's Monday (or ``--valid-from``), with
+extrinsic version of ``calibrations`` valid from the week's Monday (or ``--valid-from``; when the
+refit found the day the camera moved, that day and the orientation after it), with
 the refit partition, its data version, counts and pairs file as provenance, and lists the
 camera-days whose projections and trajectories now use it (to re-materialize).
 """
@@ -101,6 +102,14 @@ def adopt(reg, camera: int, week: date, valid_from: date | None = None, note: st
                          f"({row['status']}: {row['message']})")
     info = wh.partition_info("extrinsic_refit", part) or {}
     R = np.asarray(row["rotation"], dtype=float).reshape(3, 3)
+    change = row["change_day"] or None
+    if change:  # the camera moved that day: adopt where it points after the change, from then
+        from dalek_assets.calibration.extrinsic import rotation_from_camera_angles
+
+        R = rotation_from_camera_angles(
+            [row[f"post_change_{a}_deg"] for a in ("pitch", "yaw", "roll")],
+            np.asarray(row["rotation_ref"], dtype=float).reshape(3, 3))
+        valid_from = valid_from or date.fromisoformat(change)
     in_force = reg.in_force(camera, "extrinsic", week)
     provenance = {
         "refit": {"camera": camera, "week": week.isoformat(),
@@ -112,7 +121,8 @@ def adopt(reg, camera: int, week: date, valid_from: date | None = None, note: st
                                                                 "roll_deg")],
                   "camera_frame_err_deg": [float(row[a]) for a in (
                       "pitch_err_deg", "yaw_err_deg", "roll_err_deg")],
-                  "alarm": bool(row["alarm"]), "alarm_angles": row["alarm_angles"]},
+                  "alarm": bool(row["alarm"]), "alarm_angles": row["alarm_angles"],
+                  "change_day": change, "orientation": "post-change fit" if change else "week"},
         "replaces_in_force": f"e{in_force.version}",
     }
     cal = new_extrinsic(camera, R, valid_from=valid_from or week,

@@ -31,6 +31,7 @@ from dalek_assets.adsb.size_distribution import combine_size_distributions, size
 from dalek_assets.adsb.sources import OpenSkyFiles, site_bbox
 from dalek_assets.adsb.states import clean_states
 from dalek_assets.calibration.camera import site_cameras
+from dalek_assets.calibration.registry import CalibrationRegistry
 from dalek_assets.defs.checks import RunChecks, partition_check_specs
 from dalek_assets.defs.metadata import PartitionWrites, input_versions, lineage
 from dalek_assets.defs.partitions import camera_day_partitions, day_partitions, split_camera_day
@@ -41,7 +42,6 @@ from dalek_assets.defs.resources import (
     WarehouseResource,
     WeatherResource,
 )
-from dalek_assets.defs.versions import file_sha256
 from dalek_assets.ingest.schedule import local_day_bounds, sunshade_closed_windows
 from dalek_assets.reconstruction.detection_plots import markdown_image
 from dalek_assets.warehouse.adsb_validation import (
@@ -227,12 +227,6 @@ def weather_hourly(context: dg.AssetExecutionContext, site: SiteResource,
     return writes.result(checks.results(), **extra)
 
 
-def _calibration_id(cfg) -> str:
-    """Which camera model a projection used: today the site file (the calibrations table of
-    issue 11 will version them); its content hash tells two site files apart."""
-    return f"site:{file_sha256(cfg.source)[:12]}"
-
-
 @dg.asset(
     partitions_def=camera_day_partitions,
     deps=[dg.AssetDep("adsb_states", partition_mapping=SAME_DAY),
@@ -247,10 +241,11 @@ def adsb_projections(context: dg.AssetExecutionContext, site: SiteResource,
     """Every in-range ADS-B record of the day through this camera's model: pixel position,
     range, azimuth/elevation, apparent size, and the paper's criteria 2 (in the field of view),
     3 (above the treeline) and 4 (recorded: an ok segment's non-FFC frame, shade open), with the
-    hour's weather. ``calibration`` names the camera model used."""
+    hour's weather. ``calibration`` names the calibration versions in force that day (the
+    ``calibrations`` table), which the partition also records as an input."""
     cfg, wh, lin = site.load(), warehouse.get(), lineage(context)
-    models = site_cameras(cfg)
-    calibration = _calibration_id(cfg)
+    registry = CalibrationRegistry(wh, cfg)
+    used = {}
     writes = PartitionWrites(context, "adsb_projections", lin.code_version)
     checks = RunChecks("adsb_projections")
     counts = {"records": 0, "in_fov": 0, "viewable": 0, "recorded": 0}
@@ -258,7 +253,9 @@ def adsb_projections(context: dg.AssetExecutionContext, site: SiteResource,
         camera, day = split_camera_day(key)
         partition = {"camera": camera, "day": day}
         states = wh.read_partition("adsb_states", {"day": day})
-        proj = project_states(states, {camera: models[camera]})
+        model, calibration = registry.camera_model(camera, day)
+        used[str(key)] = calibration
+        proj = project_states(states, {camera: model})
         segs = recorded_segments(wh.read_partition("video_segments", partition),
                                  wh.read_partition("detection_segments", partition),
                                  cfg.archive.fps)
@@ -281,12 +278,14 @@ def adsb_projections(context: dg.AssetExecutionContext, site: SiteResource,
         counts["in_fov"] += int(proj["in_fov"].sum())
         counts["viewable"] += int(viewable.sum())
         counts["recorded"] += int((viewable & proj["recorded"]).sum())
+        inputs = {**input_versions(wh, partition, "adsb_projections"),
+                  "calibration": calibration}
         writes.add(key, wh.write_partition("adsb_projections", proj, partition, lin,
-                                           inputs=input_versions(wh, partition,
-                                                                 "adsb_projections")))
+                                           inputs=inputs), calibration=calibration)
         cam = cfg.camera(camera)
         checks.add(wh, key, partition, adsb_projections_problems, states, cam.width, cam.height)
-    return writes.result(checks.results(), calibration=calibration,
+    labels = sorted(set(used.values()))
+    return writes.result(checks.results(), calibrations=dg.MetadataValue.json(labels),
                          record_counts=dg.MetadataValue.json(counts))
 
 
@@ -302,9 +301,10 @@ def adsb_matches(context: dg.AssetExecutionContext, site: SiteResource,
                  warehouse: WarehouseResource, adsb: AdsbResource):
     """One row per recorded aircraft-frame (criteria 1-4 at a frame's time): the ADS-B position
     interpolated to the frame, and the detection (and its track) it matched within the paper's
-    ±5 s and 30 px (criterion 5), one-to-one per frame."""
+    ±5 s and 30 px (criterion 5), one-to-one per frame. The field of view and treeline at each
+    frame are the calibration in force's, as in ``adsb_projections``."""
     cfg, wh, lin = site.load(), warehouse.get(), lineage(context)
-    models = site_cameras(cfg)
+    registry = CalibrationRegistry(wh, cfg)
     writes = PartitionWrites(context, "adsb_matches", lin.code_version)
     checks = RunChecks("adsb_matches")
     counts = {"aircraft_frames": 0, "matched": 0}
@@ -317,7 +317,8 @@ def adsb_matches(context: dg.AssetExecutionContext, site: SiteResource,
                                  cfg.archive.fps)
         # One time threshold (criterion 5) for both uses: the interpolation of the ADS-B
         # position to a frame and the matching window.
-        frames = aircraft_frames(proj, segs, models[camera], max_gap_s=adsb.match_dt_s)
+        model, calibration = registry.camera_model(camera, day)
+        frames = aircraft_frames(proj, segs, model, max_gap_s=adsb.match_dt_s)
         open_shade = np.ones(len(frames), dtype=bool)  # criterion 4: no sky behind a shade
         for a, b in sunshade_closed_windows(cfg, camera, day):
             t = frames["timestamp"]
@@ -330,8 +331,9 @@ def adsb_matches(context: dg.AssetExecutionContext, site: SiteResource,
         matches["source"] = wh.source_of("adsb_projections", partition)
         counts["aircraft_frames"] += len(matches)
         counts["matched"] += int(matches["matched"].sum())
+        inputs = {**input_versions(wh, partition, "adsb_matches"), "calibration": calibration}
         writes.add(key, wh.write_partition("adsb_matches", matches, partition, lin,
-                                           inputs=input_versions(wh, partition, "adsb_matches")))
+                                           inputs=inputs))
         cam = cfg.camera(camera)
         checks.add(wh, key, partition, adsb_matches_problems, det["detection_id"],
                    tracks["track_id"], cam.width, cam.height, adsb.match_dist_px)

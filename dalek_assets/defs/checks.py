@@ -82,15 +82,29 @@ class RunChecks:
         ]
 
 
+#: Assets that project through a camera model: their partitions also record the calibration
+#: versions in force (``calibrations``), so an adopted calibration shows them as stale.
+CALIBRATED = ("adsb_projections", "adsb_matches", "trajectories")
+
+
 def _inputs_unchanged(asset: str) -> dg.AssetChecksDefinition:
     upstream = UPSTREAM[asset]
+    also = " and calibration" if asset in CALIBRATED else ""
 
     @dg.asset_check(asset=asset, name="inputs_unchanged", blocking=False,
                     description=f"Every partition was built from the current {', '.join(upstream)}"
-                                " partitions (else: re-materialize the partitions listed).")
-    def check(warehouse: WarehouseResource) -> dg.AssetCheckResult:
+                                f" partitions{also} (else: re-materialize the partitions listed).")
+    def check(site: SiteResource, warehouse: WarehouseResource) -> dg.AssetCheckResult:
+        from dalek_assets.calibration.registry import CalibrationRegistry
+
         wh = warehouse.get()
-        stale = stale_partitions(wh, asset, upstream)
+        current = None
+        if asset in CALIBRATED:
+            registry = CalibrationRegistry(wh, site.load())
+
+            def current(p):
+                return {"calibration": registry.label(int(p["camera"]), p["day"])}
+        stale = stale_partitions(wh, asset, upstream, current)
         return dg.AssetCheckResult(
             passed=not stale, severity=dg.AssetCheckSeverity.WARN,
             description=(f"{len(stale)} partition(s) built from inputs that have changed since"

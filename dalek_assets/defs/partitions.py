@@ -33,3 +33,31 @@ def split_camera_day(key: str | dg.MultiPartitionKey) -> tuple[int, date]:
         camera, day = str(key).split("|")
         dims = {"camera": camera, "day": day}
     return int(dims["camera"]), date.fromisoformat(dims["day"])
+
+
+#: Weeks of the weekly extrinsic refit: Monday to Sunday in the site's timezone (ISO weeks);
+#: the first one starts on the Monday before the archive's first day.
+WEEK_START = "2023-10-30"
+week_partitions = dg.WeeklyPartitionsDefinition(start_date=WEEK_START, day_offset=1,
+                                                timezone=_site.timezone)
+camera_week_partitions = dg.MultiPartitionsDefinition(
+    {"camera": camera_partitions, "week": week_partitions}
+)
+
+
+def camera_week_key(camera: int | str, week: date | str) -> dg.MultiPartitionKey:
+    """The Dagster key of a camera-week partition, ``"<camera>|<Monday>"``."""
+    day = week if isinstance(week, date) else date.fromisoformat(str(week))
+    if day.weekday() != 0:
+        raise ValueError(f"a week is named by its Monday, not {day} ({day:%A})")
+    return dg.MultiPartitionKey({"camera": str(int(camera)), "week": day.isoformat()})
+
+
+def split_camera_week(key: str | dg.MultiPartitionKey) -> tuple[int, date]:
+    """``"3|2024-01-08"`` -> (3, date(2024, 1, 8)), the camera and the week's Monday."""
+    if isinstance(key, dg.MultiPartitionKey):
+        dims = key.keys_by_dimension
+    else:
+        camera, week = str(key).split("|")
+        dims = {"camera": camera, "week": week}
+    return int(dims["camera"]), date.fromisoformat(dims["week"])

@@ -119,6 +119,28 @@ class AdsbResource(dg.ConfigurableResource):
         return default if default.is_file() else None
 
 
+class RefitResource(dg.ConfigurableResource):
+    """The weekly extrinsic refit's thresholds (paper, "Monitoring Camera Orientation Changes"):
+    ADS-B positions within +-``dt_s`` of a frame, box centre within ``dist_px`` of the aircraft's
+    pixel track, aircraft within ``max_range_m`` (slant) of the site, at least ``min_aircraft``
+    aircraft before an orientation is computed; the alarm when a camera-frame angle moved more
+    than ``alarm_threshold_deg`` from the calibration in force. ``geo_only``: barometric
+    altitudes take no part (see the README's measured reason)."""
+
+    dt_s: float = 5.0
+    dist_px: float = 20.0
+    max_range_m: float = 2000.0
+    min_aircraft: int = 20
+    geo_only: bool = True
+    alarm_threshold_deg: float = 1.0
+
+    def config(self):
+        from dalek_assets.calibration.refit import RefitConfig
+
+        return RefitConfig(dt_s=self.dt_s, dist_px=self.dist_px, max_range_m=self.max_range_m,
+                           min_aircraft=self.min_aircraft, geo_only=self.geo_only)
+
+
 class WeatherResource(dg.ConfigurableResource):
     """Hourly weather: ``mode`` "auto" reads the archive's ``weather/<day>.json`` when it exists
     (the simulator writes them) and asks Open-Meteo otherwise; "files" or "open-meteo" force one.
@@ -148,6 +170,7 @@ def default_resources() -> dict[str, dg.ConfigurableResource]:
         "detector": DetectorResource(model_path=_env_or(DETECTOR_ENV_VAR, "")),
         "tracker": TrackerResource(),
         "adsb": AdsbResource(),
+        "refit": RefitResource(),
         "weather": WeatherResource(api_key=_env_or(OPEN_METEO_KEY_ENV_VAR, "")),
     }
 

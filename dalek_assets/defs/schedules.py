@@ -1,11 +1,12 @@
-"""Daily schedule: every morning (site time) materialize yesterday's camera-day partitions."""
+"""Schedules: every morning (site time) yesterday's site-day and camera-day partitions; every
+Monday the weekly extrinsic refit of the week that just ended."""
 
 
 from datetime import timedelta
 
 import dagster as dg
 
-from dalek_assets.defs.partitions import camera_day_key, camera_partitions
+from dalek_assets.defs.partitions import camera_day_key, camera_partitions, camera_week_key
 from dalek_assets.site import load_site
 
 CAMERA_DAY_ASSETS = ("video_segments", "recording_efficiency", "detections",
@@ -53,4 +54,28 @@ def daily_camera_day_schedule(context: dg.ScheduleEvaluationContext):
     yesterday = context.scheduled_execution_time.astimezone(tz).date() - timedelta(days=1)
     for camera in camera_partitions.get_partition_keys():
         key = camera_day_key(camera, yesterday)
+        yield dg.RunRequest(run_key=str(key), partition_key=key)
+
+
+weekly_refit_job = dg.define_asset_job(
+    "weekly_refit_job",
+    selection=dg.AssetSelection.assets("extrinsic_refit", "extrinsic_refit_pairs"),
+    description="The extrinsic refit of one camera and one week (Monday to Sunday, local).",
+    executor_def=dg.in_process_executor,
+)
+
+
+@dg.schedule(
+    job=weekly_refit_job,
+    cron_schedule="0 9 * * 1",
+    execution_timezone=load_site().timezone,
+    description="Monday 09:00 site time (after the daily runs of Sunday): one run per camera for "
+                "the week that just ended.",
+)
+def weekly_refit_schedule(context: dg.ScheduleEvaluationContext):
+    tz = load_site().tz
+    today = context.scheduled_execution_time.astimezone(tz).date()
+    monday = today - timedelta(days=today.weekday() + 7)
+    for camera in camera_partitions.get_partition_keys():
+        key = camera_week_key(camera, monday)
         yield dg.RunRequest(run_key=str(key), partition_key=key)

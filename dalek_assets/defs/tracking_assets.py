@@ -3,7 +3,7 @@ reconstructed trajectory."""
 
 import dagster as dg
 
-from dalek_assets.calibration.camera import site_cameras
+from dalek_assets.calibration.registry import CalibrationRegistry
 from dalek_assets.defs.checks import RunChecks, partition_check_specs
 from dalek_assets.defs.metadata import PartitionWrites, input_versions, lineage
 from dalek_assets.defs.partitions import camera_day_partitions, split_camera_day
@@ -62,18 +62,21 @@ def trajectories(context: dg.AssetExecutionContext, site: SiteResource,
     """A row per track: points and sky points (outside the treeline mask), start/end,
     duration, path length and start-to-end distance over all points and over the sky points
     (px and deg), mean apparent speed (px/s and deg/s through the camera model), mean box area
-    (px^2 and deg^2)."""
+    (px^2 and deg^2); degrees through the calibration in force that day (``calibration``)."""
     cfg, wh, lin = site.load(), warehouse.get(), lineage(context)
-    models = site_cameras(cfg)
+    registry = CalibrationRegistry(wh, cfg)
     writes = PartitionWrites(context, "trajectories", lin.code_version)
     checks = RunChecks("trajectories")
     for key in context.partition_keys:
         camera, day = split_camera_day(key)
         partition = {"camera": camera, "day": day}
         points = wh.read_partition("tracks", partition)
-        summary = summarize_tracks(points, models[camera])
+        model, calibration = registry.camera_model(camera, day)
+        summary = summarize_tracks(points, model)
+        summary["calibration"] = calibration
         summary["source"] = wh.source_of("tracks", partition)
+        inputs = {**input_versions(wh, partition, "trajectories"), "calibration": calibration}
         writes.add(key, wh.write_partition("trajectories", summary, partition, lin,
-                                           inputs=input_versions(wh, partition, "trajectories")))
+                                           inputs=inputs), calibration=calibration)
         checks.add(wh, key, partition, trajectories_problems, points["track_id"].unique())
     return writes.result(checks.results())

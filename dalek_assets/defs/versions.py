@@ -49,14 +49,18 @@ STAGE_MODULES: dict[str, tuple[str, ...]] = {
                    "dalek_assets.calibration.camera"),
     "tracks": ("dalek_assets.reconstruction.tracking", "dalek_assets.ingest.schedule"),
     "trajectories": ("dalek_assets.reconstruction.trajectories",
-                     "dalek_assets.calibration.camera"),
+                     "dalek_assets.calibration.camera", "dalek_assets.calibration.registry"),
     "adsb_states": ("dalek_assets.adsb.states", "dalek_assets.adsb.sources",
                     "dalek_assets.adsb.statevectors", "dalek_assets.adsb.aircraft"),
     "weather_hourly": ("dalek_assets.weather.provider",),
     "adsb_projections": ("dalek_assets.adsb.projection", "dalek_assets.adsb.recording",
-                         "dalek_assets.weather.hourly", "dalek_assets.ingest.schedule"),
+                         "dalek_assets.weather.hourly", "dalek_assets.ingest.schedule",
+                         "dalek_assets.calibration.registry"),
     "adsb_matches": ("dalek_assets.adsb.matching", "dalek_assets.adsb.recording",
-                     "dalek_assets.ingest.schedule"),
+                     "dalek_assets.ingest.schedule", "dalek_assets.calibration.registry"),
+    "extrinsic_refit": ("dalek_assets.calibration.refit", "dalek_assets.calibration.extrinsic",
+                        "dalek_assets.calibration.plots", "dalek_assets.calibration.registry",
+                        "dalek_assets.warehouse.calibration_validation"),
     "acceptance_efficiency": ("dalek_assets.adsb.acceptance", "dalek_assets.adsb.plots",
                               "dalek_assets.adsb.size_distribution"),
 }
@@ -169,7 +173,12 @@ def site_fingerprint(site_path: str | Path | None) -> dict[str, str]:
 
 def asset_code_versions(resources: Mapping[str, object]) -> dict[str, str]:
     """Asset name -> code version, for the resources a code location is defined with."""
-    from dalek_assets.defs.resources import AdsbResource, WeatherResource, resolved
+    from dalek_assets.defs.resources import (
+        AdsbResource,
+        RefitResource,
+        WeatherResource,
+        resolved,
+    )
 
     site, detector, tracker = resources["site"], resources["detector"], resources["tracker"]
     site_fp = site_fingerprint(resolved(site.path))
@@ -200,6 +209,10 @@ def asset_code_versions(resources: Mapping[str, object]) -> dict[str, str]:
     versions["adsb_projections"] = stage_version("adsb_projections", {"site": site_fp})
     versions["adsb_matches"] = stage_version("adsb_matches", {
         "site": site_fp, "dt_s": adsb.match_dt_s, "dist_px": adsb.match_dist_px})
+    refit = resources.get("refit") or RefitResource()
+    versions["extrinsic_refit"] = stage_version("extrinsic_refit", {
+        "site": site_fp, **refit.model_dump()})
+    versions["extrinsic_refit_pairs"] = versions["extrinsic_refit"]
     for name in ACCEPTANCE_TABLES:
         versions[name] = stage_version("acceptance_efficiency", states_cfg)
     return versions

@@ -7,6 +7,8 @@ Lineage columns are appended to every table by the warehouse writer (see :data:`
 
 from __future__ import annotations
 
+from datetime import date
+
 import pandas as pd
 import pyarrow as pa
 
@@ -138,6 +140,7 @@ TRAJECTORIES = pa.schema(
         pa.field("mean_speed_deg_s", pa.float64()),
         pa.field("mean_area_px2", pa.float64()),
         pa.field("mean_area_deg2", pa.float64()),
+        pa.field("calibration", pa.string()),  # the calibration versions of the degrees
         pa.field("source", pa.string()),
     ]
 )
@@ -267,6 +270,86 @@ ADSB_SIZE_DISTRIBUTION = pa.schema(
      pa.field("aircraft", pa.int64())]
 )
 
+#: One row per calibration version (paper, "Calibration"): intrinsic (K, distortion) or extrinsic
+#: (rotation and translation world ENU -> camera) of a camera, valid from a local day on.
+#: Version 0 of each kind is the site file; later versions come from ``dalek calibrate intrinsic``
+#: and ``dalek calibration adopt``. ``provenance`` is JSON: images, weeks, matches, data versions.
+CALIBRATION_KEYS = [pa.field("camera", pa.int16()), pa.field("kind", pa.string()),
+                    pa.field("version", pa.int32())]
+CALIBRATIONS = pa.schema(
+    [
+        pa.field("valid_from", pa.date32()),
+        pa.field("method", pa.string()),
+        pa.field("created_at", UTC_TS),
+        pa.field("created_by", pa.string()),
+        pa.field("width", pa.int32()),
+        pa.field("height", pa.int32()),
+        pa.field("K", pa.list_(pa.float64())),
+        pa.field("distortion", pa.list_(pa.float64())),
+        pa.field("intrinsic_errors", pa.list_(pa.float64())),  # std of fx, fy, cx, cy, dist...
+        pa.field("rotation", pa.list_(pa.float64())),  # 9, row-major
+        pa.field("translation", pa.list_(pa.float64())),  # 3, m
+        *_f64("az_deg", "el_deg", "roll_deg", "az_err_deg", "el_err_deg", "roll_err_deg",
+              "rms_px"),
+        pa.field("provenance", pa.string()),
+        pa.field("note", pa.string()),
+    ]
+)
+
+CAMERA_WEEK_KEYS = [pa.field("camera", pa.int16()), pa.field("week", pa.date32())]
+#: The weekly ADS-B refit of a camera's orientation (paper, "Monitoring Camera Orientation
+#: Changes"): camera-frame angles of the change from the calibration in force, with errors.
+EXTRINSIC_REFIT = pa.schema(
+    [
+        pa.field("status", pa.string()),
+        pa.field("message", pa.string()),
+        pa.field("days", pa.string()),  # JSON list of the local days whose detections it read
+        *_f64(*(a + s for a in ("pitch", "yaw", "roll", "az", "el", "roll_abs")
+                for s in ("_deg", "_err_deg", "_err_cluster_deg")),
+              "ref_az_deg", "ref_el_deg", "ref_roll_deg"),
+        pa.field("n_aircraft", pa.int32()),
+        pa.field("n_points", pa.int32()),
+        pa.field("n_inliers", pa.int32()),
+        pa.field("residual_rms_px", pa.float64()),
+        pa.field("iterations", pa.int32()),
+        pa.field("converged", pa.bool_()),
+        *_i64("n_states", "n_states_used", "n_baro_dropped", "n_far_dropped", "n_detections",
+              "n_detections_used"),
+        # within-week change detection: the day the camera moved ("" if none), the orientation
+        # before it, after it (split fit), the week's mixture, the step's size and significance
+        pa.field("change_day", pa.string()),
+        *_f64(*(f"{w}_{a}_deg" for w in ("pre_change", "post_change", "week")
+                for a in ("pitch", "yaw", "roll")),
+              *(f"pre_change_{a}_err_cluster_deg" for a in ("pitch", "yaw", "roll")),
+              "change_sigma", "change_jump_deg"),
+        pa.field("daily", pa.string()),  # JSON: the per-day fits
+        pa.field("rotation", pa.list_(pa.float64())),  # 9, row-major; null unless ok
+        pa.field("rotation_ref", pa.list_(pa.float64())),  # the calibration in force
+        *_f64("dt_s", "dist_px", "max_range_m"),
+        pa.field("min_aircraft", pa.int32()),
+        pa.field("geo_only", pa.bool_()),
+        pa.field("loss", pa.string()),
+        pa.field("loss_scale_px", pa.float64()),
+        pa.field("calibration", pa.string()),
+        pa.field("reference_version", pa.int32()),
+        pa.field("alarm", pa.bool_()),
+        pa.field("alarm_angles", pa.string()),
+        pa.field("threshold_deg", pa.float64()),
+        pa.field("source", pa.string()),
+    ]
+)
+#: The (detection, ADS-B position) pairs a refit used: the provenance of its orientation.
+EXTRINSIC_REFIT_PAIRS = pa.schema(
+    [
+        pa.field("detection_id", pa.int64()),
+        pa.field("icao24", pa.string()),
+        pa.field("timestamp", UTC_TS),
+        *_f64("cx", "cy", "x_pred", "y_pred", "east_m", "north_m", "up_m", "slant_range_m",
+              "match_dt_s", "residual_px"),
+        pa.field("inlier", pa.bool_()),
+    ]
+)
+
 #: table name -> (partition key fields, data fields)
 TABLES: dict[str, tuple[list[pa.Field], pa.Schema]] = {
     "video_segments": (CAMERA_DAY_KEYS, VIDEO_SEGMENTS),
@@ -285,6 +368,9 @@ TABLES: dict[str, tuple[list[pa.Field], pa.Schema]] = {
     "adsb_daily_counts": ([], ADSB_DAILY_COUNTS),
     "adsb_mosaic": ([], ADSB_MOSAIC),
     "adsb_size_distribution": ([], ADSB_SIZE_DISTRIBUTION),
+    "calibrations": (CALIBRATION_KEYS, CALIBRATIONS),
+    "extrinsic_refit": (CAMERA_WEEK_KEYS, EXTRINSIC_REFIT),
+    "extrinsic_refit_pairs": (CAMERA_WEEK_KEYS, EXTRINSIC_REFIT_PAIRS),
 }
 
 
@@ -310,6 +396,8 @@ def placeholder_rows(table: str, n: int) -> pd.DataFrame:
             return pd.Timestamp("2024-01-01", tz="UTC")
         if pa.types.is_list(t):
             return []
+        if pa.types.is_date(t):
+            return date(2024, 1, 1)
         raise TypeError(f"{table}: no placeholder for type {t}")
 
     return pd.DataFrame({f.name: [value(f.type)] * n for f in TABLES[table][1]})

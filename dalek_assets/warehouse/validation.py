@@ -52,9 +52,11 @@ def schema_problems(table: str, schema: pa.Schema, df: pd.DataFrame,
         problems += [f"column types differ: {'; '.join(wrong)}"] if wrong else []
     for key, value in partition.items():
         if key in df.columns and len(df):
-            want = value if key == "day" else int(value)
+            is_date = pa.types.is_date(expected.field(key).type)
+            is_text = pa.types.is_string(expected.field(key).type)
+            want = value if is_date or is_text else int(value)
             got = df[key]
-            if key == "day":
+            if is_date:
                 got = pd.to_datetime(got).dt.date
             bad = df.index[got != want]
             problems += _problem(f"rows whose {key} is not {want}", bad, len(df))
@@ -180,10 +182,12 @@ def trajectories_problems(df: pd.DataFrame, track_ids: Iterable[int]) -> dict[st
     return {"keys": keys, "ranges": ranges}
 
 
-def stale_partitions(wh, table: str, upstream: Iterable[str]) -> list[dict]:
+def stale_partitions(wh, table: str, upstream: Iterable[str], current=None) -> list[dict]:
     """Partitions of ``table`` whose recorded input data versions differ from the current ones.
 
-    Reads only Parquet footers (``Warehouse.partition_info``), so a whole warehouse is cheap.
+    ``current(partition) -> {name: value}`` adds inputs that are not tables (e.g. the
+    calibration in force). Reads only Parquet footers (``Warehouse.partition_info``), so a whole
+    warehouse is cheap.
     """
     stale = []
     for partition in wh.partitions(table):
@@ -196,6 +200,9 @@ def stale_partitions(wh, table: str, upstream: Iterable[str]) -> list[dict]:
                 changed.append(f"{name}: gone")
             elif recorded.get(name) != now["data_version"]:
                 changed.append(f"{name}: {recorded.get(name)} -> {now['data_version']}")
+        for name, now in (current(partition) if current else {}).items():
+            if recorded.get(name) != now:
+                changed.append(f"{name}: {recorded.get(name)} -> {now}")
         if changed:
             stale.append({**{k: str(v) for k, v in partition.items()}, "inputs": changed})
     return stale
