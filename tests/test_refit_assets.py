@@ -130,3 +130,19 @@ def test_missing_days_are_named_and_the_week_still_runs(month, tmp_path):
     row = wh.read_partition("extrinsic_refit", {"camera": 2, "week": WEEK}).iloc[0]
     assert row["days"] == '["2024-01-08"]'
     assert row["status"] in ("ok", "not enough aircraft")
+
+
+def test_adopting_a_refit_of_the_days_after_a_change(world, month):
+    """At 10 km the days after the step have their own refit: adopt takes its rotation."""
+    wh, defs, instance = world
+    result = _refit(defs, instance, 3, {"refit": RefitResource(max_range_m=10_000.0)})
+    assert not _alarm(result).passed
+    row = wh.read_partition("extrinsic_refit", {"camera": 3, "week": WEEK}).iloc[0]
+    assert row["change_day"] == "2024-01-10" and row["n_aircraft"] >= 20
+    assert np.isnan(row["post_change_yaw_deg"])  # the result IS the post-change refit
+    from dalek_assets.calibration.registry_cli import adopt
+
+    saved = adopt(CalibrationRegistry(wh, load_site()), 3, WEEK)
+    assert saved.valid_from == date(2024, 1, 10)
+    assert np.allclose(saved.R, np.reshape(row["rotation"], (3, 3)))
+    assert rotation_angle_deg(saved.R, month.truth[(3, DAYS[-1])]) < 0.05

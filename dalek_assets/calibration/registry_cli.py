@@ -103,13 +103,13 @@ def adopt(reg, camera: int, week: date, valid_from: date | None = None, note: st
     info = wh.partition_info("extrinsic_refit", part) or {}
     R = np.asarray(row["rotation"], dtype=float).reshape(3, 3)
     change = row["change_day"] or None
+    post = np.array([row[f"post_change_{a}_deg"] for a in ("pitch", "yaw", "roll")], float)
     if change:  # the camera moved that day: adopt where it points after the change, from then
+        valid_from = valid_from or date.fromisoformat(change)
+    if change and np.all(np.isfinite(post)):  # the days after it too few: the week fit was kept
         from dalek_assets.calibration.extrinsic import rotation_from_camera_angles
 
-        R = rotation_from_camera_angles(
-            [row[f"post_change_{a}_deg"] for a in ("pitch", "yaw", "roll")],
-            np.asarray(row["rotation_ref"], dtype=float).reshape(3, 3))
-        valid_from = valid_from or date.fromisoformat(change)
+        R = rotation_from_camera_angles(post, np.asarray(row["rotation_ref"], float).reshape(3, 3))
     in_force = reg.in_force(camera, "extrinsic", week)
     provenance = {
         "refit": {"camera": camera, "week": week.isoformat(),
