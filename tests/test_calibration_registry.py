@@ -71,11 +71,18 @@ def test_model_in_force_turns_camera_and_moves_mask(registry):
     assert label0 != label1 and "+e1@" in label1
     assert rotation_angle_deg(after.R, before.R) == pytest.approx(1.5, abs=1e-9)
     assert after.orientation[0] == pytest.approx(SITE.camera(3).azimuth_deg + 1.5)
-    # the trees stay in the world: a sky direction above the treeline stays so, and the mask
-    # itself has moved sideways by ~1.5 deg x f / (deg per px)
+    # the trees stay in the world: a direction behind the treeline (or clear of it) for the site
+    # file's camera is so for the turned one too, at the pixel where that one sees it
+    rng = np.random.default_rng(3)
+    u, v = rng.uniform(0, 639, 4000), rng.uniform(0, 511, 4000)
+    rays = before.pixel_to_enu_ray(u, v)
+    uv = after.ray_to_pixel(rays @ after.R.T)
+    inside = (uv[:, 0] > 1) & (uv[:, 0] < 638) & (uv[:, 1] > 1) & (uv[:, 1] < 510)
+    was = before.mask[np.rint(v).astype(int), np.rint(u).astype(int)][inside]
+    now = after.mask[np.rint(uv[inside, 1]).astype(int), np.rint(uv[inside, 0]).astype(int)]
+    assert inside.sum() > 3000 and was.any() and (~was).any()
+    assert (was == now).mean() > 0.99  # the rest: nearest-pixel rounding on the mask's edge
     assert not np.array_equal(after.mask, before.mask)
-    shift = np.abs(after.mask.astype(int) - before.mask.astype(int)).sum()
-    assert 0 < shift < 0.05 * before.mask.size
 
 
 def test_intrinsic_version_changes_the_model(registry):

@@ -116,6 +116,39 @@ def test_refit_recovers_a_step_and_the_alarm_names_the_angle(stepped):
     assert r.residual_rms_px < 2.0
 
 
+@pytest.mark.parametrize("pitch", [3.0, 5.0])
+def test_a_pitch_knock_beyond_the_gate_is_found_with_a_wide_first_gate(cams, stepped, pitch):
+    """3 and 5 deg of pitch move the tracks 38 and 63 px across (f = 725 px), out of the 20 px
+    gate for most aircraft: the paper's first pass is short of aircraft and only the wide retry
+    (10 x 20 px, RANSAC-Kabsch start) raises the alarm."""
+    m = cams[3]
+    R_true = ex.rotation_from_camera_angles([pitch, 0.0, 0.0], m.R)
+    st, de = synthetic_week(m, R_true, seed=1)
+    plain = refit_orientation(st, de, m, RefitConfig(wide_gate_factor=0))
+    assert plain.status == "not enough aircraft" and plain.n_aircraft < 12, plain.message
+    assert refit_orientation(st, de, m, RefitConfig(wide_gate_factor=1)).status == plain.status
+    r = refit_orientation(st, de, m)
+    assert r.status == "ok" and r.converged and r.n_aircraft == 30, r.message
+    assert "found with a 200 px wide first gate" in r.message
+    assert f"the 20 px gate matched {plain.n_aircraft} aircraft" in r.message
+    np.testing.assert_allclose(r.angles_deg, [pitch, 0.0, 0.0], atol=0.05)
+    assert rotation_angle_deg(r.R, R_true) < 0.05
+    assert [n for n, _ in orientation_alarm(r)] == ["pitch"]
+    assert orientation_alarm(r)[0][1] == pytest.approx(pitch, abs=0.05)
+    assert set(r.to_row()) == set(stepped[4].to_row())  # the same table columns
+    # the final passes use the paper's gate: every pair within 20 px of the refitted track
+    assert (r.pairs["residual_px"] <= 20.0).all()
+
+
+def test_a_week_whose_first_pass_has_enough_aircraft_is_not_retried(stepped):
+    m, _, st, de, r = stepped
+    off = refit_orientation(st, de, m, RefitConfig(wide_gate_factor=0))
+    assert off.message == r.message and "wide" not in r.message
+    np.testing.assert_array_equal(off.angles_deg, r.angles_deg)
+    np.testing.assert_array_equal(off.errors_cluster_deg, r.errors_cluster_deg)
+    assert off.iterations == r.iterations and off.n_points == r.n_points
+
+
 def test_to_row_is_flat(stepped):
     r = stepped[4]
     row = r.to_row()
@@ -152,6 +185,8 @@ def test_not_enough_aircraft(cams):
     r = refit_orientation(st, de, m)
     assert r.status == "not enough aircraft"
     assert r.n_aircraft == 15 and r.R is None and "15 aircraft (< 20)" in r.message
+    # the wide retry finds no more aircraft than there are: still short, and the message says so
+    assert "200 px wide first gate (the 20 px gate matched 15 aircraft): not enough" in r.message
     assert orientation_alarm(r) == [] and orientation_alarm(r.to_row()) == []
     row = r.to_row()
     assert np.isnan(row["pitch_deg"]) and row["rotation"] is None and row["n_points"] > 500
@@ -280,6 +315,26 @@ def test_too_few_aircraft_after_the_step_keep_the_week_fit_and_still_raise_the_a
     np.testing.assert_allclose(r.post_change_angles_deg, truth, atol=0.03)
     assert [n for n, _ in orientation_alarm(r)] == ["yaw"]
     assert orientation_alarm(r.to_row()) == orientation_alarm(r)
+
+
+def test_a_pitch_knock_mid_week_is_refitted_with_a_wide_first_gate(cams):
+    """16 aircraft before a 5 deg pitch knock (UTC Wednesday), 24 after: the week fit matches
+    the days before it (and the few tracks the knock slid along themselves), the step model
+    finds a ~1 deg jump; the days from it are short at 20 px and found with the wide gate."""
+    m = cams[3]
+    R1 = ex.rotation_from_camera_angles([5.0, 0.0, 0.0], m.R)
+    batches = [("2024-01-08T17:00:00Z", 8, m.R), ("2024-01-09T17:00:00Z", 8, m.R),
+               ("2024-01-10T17:00:00Z", 8, R1), ("2024-01-11T17:00:00Z", 8, R1),
+               ("2024-01-12T17:00:00Z", 8, R1)]
+    st, de = _pieces(m, batches)
+    plain = refit_orientation(st, de, m, RefitConfig(wide_gate_factor=0))
+    assert plain.change_day == date(2024, 1, 10) and orientation_alarm(plain) == []
+    r = refit_orientation(st, de, m)
+    assert r.status == "ok" and r.change_day == date(2024, 1, 10), r.message
+    assert "fit of the days from it" in r.message and "wide first gate" in r.message
+    assert r.n_aircraft == 24 and rotation_angle_deg(r.R, R1) < 0.05
+    assert [n for n, _ in orientation_alarm(r)] == ["pitch"]
+    np.testing.assert_allclose(r.pre_change_angles_deg, 0.0, atol=0.05)
 
 
 def test_a_week_without_a_step_has_no_change_day(cams):

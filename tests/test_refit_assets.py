@@ -91,14 +91,22 @@ def test_alarm_fires_for_the_stepped_camera_only_then_adoption(world, month, cap
     adopted = registry.in_force(3, "extrinsic", DAYS[2])
     assert adopted.version == 1 and adopted.note == "dome opened"
     assert adopted.provenance["refit"]["week"] == WEEK.isoformat()
-    assert adopted.provenance["refit"]["orientation"] == "post-change fit"
+    assert adopted.provenance["refit"]["orientation"] == "post-change split fit"
     assert registry.in_force(3, "extrinsic", DAYS[1]).version == 0
     model, label = registry.camera_model(3, DAYS[-1])
     assert "+e1@" in label
     assert rotation_angle_deg(model.R, month.truth[(3, DAYS[-1])]) < 0.1
 
+    # the stored refit started from e0, e1 is in force now: adopting it again is refused
+    from dalek_assets.calibration.registry_cli import adopt
+
+    with pytest.raises(ValueError, match="re-materialize"):
+        adopt(registry, 3, WEEK)
+
     again = _refit(defs, instance, 3)
     assert _alarm(again).passed
+    assert _alarm(again).partition == str(camera_week_key(3, WEEK))
+
     row2 = wh.read_partition("extrinsic_refit", {"camera": 3, "week": WEEK}).iloc[0]
     assert "+e1@" in row2["calibration"] and row2["reference_version"] == 1
     assert max(abs(row2[f"post_change_{a}_deg"]) for a in ("pitch", "yaw", "roll")) < 0.1
@@ -144,5 +152,6 @@ def test_adopting_a_refit_of_the_days_after_a_change(world, month):
 
     saved = adopt(CalibrationRegistry(wh, load_site()), 3, WEEK)
     assert saved.valid_from == date(2024, 1, 10)
+    assert saved.provenance["refit"]["orientation"] == "post-change refit"
     assert np.allclose(saved.R, np.reshape(row["rotation"], (3, 3)))
     assert rotation_angle_deg(saved.R, month.truth[(3, DAYS[-1])]) < 0.05

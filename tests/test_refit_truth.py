@@ -193,7 +193,7 @@ def test_step_week_is_the_orientation_after_the_step(month, table):
     pair-weighted truth (the same definition as every other week)."""
     row = table[_step(table)].iloc[0]
     assert row["status"] == "ok" and row["n_aircraft"] >= 20, row
-    assert row["change_day"] is not None and row["change_day"] >= STEP_DAY, row["change_day"]
+    assert row["change_day"] == STEP_DAY, row["change_day"]  # the true day
     days = iso_weeks(month.preset.days)[1][1]
     counts = dict(zip(days, (int(c) for c in row["points_per_day"].split(",")), strict=True))
     assert sum(counts.values()) > 0 and all(counts[d] == 0 for d in days if d < STEP_DAY)
@@ -221,3 +221,9 @@ def test_error_bars_cover_the_truth(table):
     assert s["camera_weeks"] >= 20
     assert 0.45 <= s["coverage_1sigma"] <= 0.9, s
     assert abs(s["mean"]) < 0.5, s
+
+
+def test_no_change_day_where_nothing_moved(table):
+    """At 10 km the within-week change detection flags no camera-week but the stepped one."""
+    flagged = table[table["change_day"].notna()]
+    assert [(int(r.camera), r.week) for r in flagged.itertuples()] == [(STEP_CAMERA, STEP_WEEK)]

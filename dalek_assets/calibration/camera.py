@@ -153,20 +153,12 @@ class CameraModel:
         return replace(self, R=R, t=-R @ self.center_enu)
 
     def reoriented(self, R) -> CameraModel:
-        """Same camera turned to rotation ``R`` with its treeline mask moved too: the trees are
-        fixed in the world, so each pixel of the turned camera takes the mask value of the pixel
-        of this camera that sees the same direction (nearest; edge replicated outside)."""
+        """Same camera turned to rotation ``R`` with its treeline mask moved too (the trees are
+        fixed in the world: :func:`moved_mask`)."""
         turned = self.with_rotation(R)
         if np.allclose(turned.R, self.R, rtol=0.0, atol=1e-12):
             return turned
-        v, u = np.mgrid[0 : self.height, 0 : self.width].astype(float)
-        rays = turned.pixel_to_enu_ray(u, v)  # (H, W, 3) unit ENU directions
-        uv = self.ray_to_pixel(rays @ self.R.T)  # directions: the translation does not matter
-        mx = np.nan_to_num(uv[..., 0], nan=-1e4).astype(np.float32)
-        my = np.nan_to_num(uv[..., 1], nan=1e4).astype(np.float32)
-        src = self.mask.astype(np.uint8) * 255
-        moved = cv2.remap(src, mx, my, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
-        return turned.with_mask(moved > 127)
+        return turned.with_mask(moved_mask(self, turned))
 
     def with_orientation(self, az_deg: float, el_deg: float, roll_deg: float = 0.0) -> CameraModel:
         """Same camera re-pointed to (az, el, roll); see :mod:`.rotation` for the convention."""
@@ -462,6 +454,20 @@ class CameraModel:
         h = np.degrees(np.arccos(np.clip(ends[0] @ ends[1], -1.0, 1.0)))
         v = np.degrees(np.arccos(np.clip(ends[2] @ ends[3], -1.0, 1.0)))
         return float(h), float(v)
+
+
+def moved_mask(source: CameraModel, target: CameraModel) -> np.ndarray:
+    """``source``'s treeline mask as ``target`` sees it (another rotation, K or distortion of
+    the same camera): each pixel of ``target`` takes the mask value of the pixel of ``source``
+    that sees the same direction (nearest; edge replicated outside ``source``'s image)."""
+    v, u = np.mgrid[0 : target.height, 0 : target.width].astype(float)
+    rays = target.pixel_to_enu_ray(u, v)  # (H, W, 3) unit ENU directions
+    uv = source.ray_to_pixel(rays @ source.R.T)  # directions: the translation does not matter
+    mx = np.nan_to_num(uv[..., 0], nan=-1e4).astype(np.float32)
+    my = np.nan_to_num(uv[..., 1], nan=1e4).astype(np.float32)
+    src = source.mask.astype(np.uint8) * 255
+    moved = cv2.remap(src, mx, my, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
+    return moved > 127
 
 
 def site_cameras(site) -> dict[int, CameraModel]:

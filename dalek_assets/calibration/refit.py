@@ -36,7 +36,17 @@ the benchmarks call it):
    0.011 deg, residual RMS 2.07 -> 1.39 px.
 3. At least ``min_aircraft`` distinct aircraft with a pair, else status "not enough aircraft"
    with the counts ("no detections", "no adsb" when there is nothing to match; "failed" when
-   the geometry is degenerate).
+   the geometry is degenerate). Departure from the paper: a FIRST pass short of aircraft is
+   retried once with a ``wide_gate_factor`` x ``dist_px`` gate (10 x 20 = 200 px, ~15.8 deg
+   at f = 725 px) and the RANSAC-Kabsch solution of all its pairs, then the passes go on with the
+   paper's gate from there ("found with a ... wide first gate"; also for the days after a
+   step, 5.). Why: 20 px is 1.58 deg, and a camera knocked by more in pitch (its mostly
+   horizontal tracks move across themselves) matched too few aircraft and raised no alarm,
+   exactly when it had moved most. Measured (simulated ``month``, seed 0, camera 2, week of
+   2024-01-15, continuous, model in force turned by 3 / 5 / 10 / 15 / 20 deg of pitch): 18 /
+   13 / 9 / 3 / 6 aircraft and no alarm before; now ok, 45 aircraft, pitch alarm, the fit of the
+   unturned week (0.015 deg from the truth); a 6 x gate missed 15 deg. A first pass with
+   enough aircraft is never retried (cameras 2, 3, 8 of that month: all 15 weeks the same).
 4. Fit: :func:`.extrinsic.solve_rotation` (RANSAC-Kabsch start on the first pass, then the robust
    L-BFGS-B refinement over the camera-frame angles from the calibration in force, errors from
    the exact Hessian and per-aircraft sandwich) of the residual ACROSS the projected track at the
@@ -53,7 +63,9 @@ the benchmarks call it):
    the split fit (``change_day``, ``pre_change_angles_deg``, ``week_angles_deg`` the mixture).
    When those days have < ``min_aircraft`` aircraft the week fit is kept, the message says so,
    ``post_change_angles_deg`` holds the split fit of those days, and :func:`orientation_alarm`
-   tests it (where the camera points now) instead of the mixture.
+   tests it (where the camera points now) instead of the mixture. A knock beyond the gate
+   mid-week is seen only through the few tracks it slid along (the jump is underestimated, the
+   refit of the days after it then needs the wide retry of step 3); with none, no step is found.
 
 Loss: soft_l1, scale 3 px (default), measured (``benchmarks/refit_change.py``, simulated month,
 seed 0): cauchy 3 px, soft_l1 1.5 / 6 px gave the same accuracy (median 0.013 deg at 2 km, 0.009
@@ -66,7 +78,6 @@ aircraft", with the count of barometric rows dropped, rather than a fit biased b
 
 from __future__ import annotations
 
-import json
 from dataclasses import asdict, dataclass, field, replace
 from datetime import date
 
@@ -81,7 +92,14 @@ from .extrinsic import (
     RotationFit,
     solve_rotation,
 )
-from .refit_change import DAILY_COLUMNS, daily_fits, find_step, local_days
+from .refit_change import (
+    DAILY_COLUMNS,
+    daily_fits,
+    daily_json,
+    find_step,
+    local_days,
+    with_splits,
+)
 from .rotation import orientation_from_rotation
 
 __all__ = [
@@ -125,6 +143,8 @@ class RefitConfig:
     change_min_aircraft: int = 5  # a split needs >= this many aircraft each side
     change_sigma: float = 5.0    # a step: jump >= this many sigma along its direction ...
     change_min_deg: float = 0.2  # ... and a rotation of >= this many degrees
+    wide_gate_factor: float = 10.0  # a first pass short of aircraft is retried with this many
+                                   # x dist_px as its gate (step 3; 0 or 1: no retry)
 
 
 @dataclass(frozen=True, eq=False)
@@ -195,7 +215,7 @@ class RefitResult:
             row[f"week_{name}_deg"] = float(self.week_angles_deg[i])
         row["change_sigma"] = float(self.change_sigma)
         row["change_jump_deg"] = float(self.change_jump_deg)
-        row["daily"] = _daily_json(self.daily)
+        row["daily"] = daily_json(self.daily)
         row["rotation"] = None if self.R is None else [float(x) for x in np.ravel(self.R)]
         row["rotation_ref"] = [float(x) for x in np.ravel(self.R_ref)]
         cfg = asdict(self.config)
@@ -203,20 +223,6 @@ class RefitResult:
                   "loss_scale_px"):
             row[k] = cfg[k]
         return row
-
-
-def _daily_json(daily: pd.DataFrame) -> str:
-    """The per-day fits as a JSON list (day ISO, counts, angles and cluster errors)."""
-    keep = [c for c in daily.columns if c != "cov_deg2"]
-    recs = []
-    for r in daily[keep].to_dict("records"):
-        recs.append({k: (v.isoformat() if isinstance(v, date) else
-                         None if isinstance(v, float) and not np.isfinite(v) else
-                         round(v, 5) if isinstance(v, float) else
-                         bool(v) if isinstance(v, (bool, np.bool_)) else
-                         int(v) if isinstance(v, (int, np.integer)) else v)
-                     for k, v in r.items()})
-    return json.dumps(recs)
 
 
 def orientation_alarm(result, threshold_deg: float = 1.0) -> list[tuple[str, float]]:
@@ -476,15 +482,19 @@ def _result(status, message, model, cfg, counts, pairs=None, fit: RotationFit | 
 
 
 def _iterate(st, tracks, det, model: CameraModel, cfg: RefitConfig, counts: dict,
-             R_start=None) -> RefitResult:
+             R_start=None, first_gate_px: float | None = None) -> RefitResult:
     """Match, fit, re-match until stable (module docstring, steps 2-4), from ``model`` (or
-    ``R_start``: the first pass matches and starts the fit there, no RANSAC)."""
+    ``R_start``: the first pass matches and starts the fit there, no RANSAC); the first pass
+    with the gate ``first_gate_px`` when given (step 3's wide retry), the others ``dist_px``."""
     current = model if R_start is None else model.with_rotation(R_start)
-    fit, prev_key, history, start = None, None, [], R_start
+    # the wide retry's first solution is RANSAC-Kabsch (its pairs are off by the whole move)
+    fit, prev_key, history = None, None, []
+    start = None if first_gate_px is not None else R_start
     converged, it = False, 0
     pairs = None
+    first = cfg if first_gate_px is None else replace(cfg, dist_px=float(first_gate_px))
     for it in range(1, cfg.max_iterations + 1):
-        pairs = _match(st, tracks, det, current, cfg)
+        pairs = _match(st, tracks, det, current, first if it == 1 else cfg)
         n_ac = int(pairs["icao24"].nunique()) if len(pairs) else 0
         if n_ac < cfg.min_aircraft:
             msg = (f"{n_ac} aircraft (< {cfg.min_aircraft}) with {len(pairs)} pairs on pass {it}; "
@@ -520,6 +530,25 @@ def _iterate(st, tracks, det, model: CameraModel, cfg: RefitConfig, counts: dict
                    converged=converged, history=history, inlier_px=cfg.inlier_px)
 
 
+def _iterate_wide(st, tracks, det, model: CameraModel, cfg: RefitConfig, counts: dict,
+                  R_start=None) -> tuple[RefitResult, str]:
+    """:func:`_iterate`, retried once with the wide first gate when its first pass is short of
+    aircraft (module docstring, step 3); and "found with a ... wide first gate" when the retry
+    gave the (ok) result, else ""."""
+    res = _iterate(st, tracks, det, model, cfg, counts, R_start=R_start)
+    if not (res.status == "not enough aircraft" and res.iterations == 1
+            and cfg.wide_gate_factor > 1):
+        return res, ""
+    gate = cfg.wide_gate_factor * cfg.dist_px
+    wide = _iterate(st, tracks, det, model, cfg, counts, R_start=R_start, first_gate_px=gate)
+    what = (f"{gate:g} px wide first gate (the {cfg.dist_px:g} px gate matched "
+            f"{res.n_aircraft} aircraft)")
+    if wide.status != "ok":
+        return replace(res, message=f"{res.message}; {what}: {wide.status} ({wide.message})"), ""
+    note = f"found with a {what}"
+    return replace(wide, message=f"{wide.message}; {note}"), note
+
+
 def _within_week(week: RefitResult, st, tracks, det, model: CameraModel, cfg: RefitConfig,
                  counts: dict) -> RefitResult:
     """Within-week change detection (:mod:`.refit_change`); on a step, the refit of the days
@@ -533,7 +562,7 @@ def _within_week(week: RefitResult, st, tracks, det, model: CameraModel, cfg: Re
     step = find_step(pairs, pday, model, week.R, loss=cfg.loss,
                      loss_scale_px=cfg.loss_scale_px, min_aircraft=cfg.change_min_aircraft,
                      min_sigma=cfg.change_sigma, min_jump_deg=cfg.change_min_deg)
-    base = dict(daily=_with_splits(daily, step.splits), week_angles_deg=week.angles_deg.copy(),
+    base = dict(daily=with_splits(daily, step.splits), week_angles_deg=week.angles_deg.copy(),
                 change_sigma=step.sigma, change_jump_deg=step.jump_angle_deg)
     n_fitted = int(daily["fitted"].sum())
     if step.day is None:
@@ -548,23 +577,13 @@ def _within_week(week: RefitResult, st, tracks, det, model: CameraModel, cfg: Re
     what = (f"orientation stepped on {step.day.isoformat()} ({tz}) by {step.jump_angle_deg:.2f}"
             f" deg at {step.sigma:.1f} sigma")
     post_det = det[local_days(det["timestamp"], tz) >= step.day].reset_index(drop=True)
-    post = _iterate(st, tracks, post_det, model, cfg, counts,
-                    R_start=step.post.R)
+    post, note = _iterate_wide(st, tracks, post_det, model, cfg, counts, R_start=step.post.R)
     if post.status != "ok":
         base["post_change_angles_deg"] = step.post.angles_deg
         return replace(week, message=(f"{what}; the days from it: {post.status} "
                                       f"({post.message}); WEEK fit kept (a mixture): "
                                       + week.message), **base)
     return replace(post, message=f"{what}; fit of the days from it: {post.message}", **base)
-
-
-def _with_splits(daily: pd.DataFrame, splits: pd.DataFrame | None) -> pd.DataFrame:
-    """The daily table plus each day's split statistic (the step before that day)."""
-    if splits is None or splits.empty:
-        return daily.assign(split_sigma=np.nan, split_jump_deg=np.nan)
-    sp = splits.set_index("day")
-    return daily.assign(split_sigma=daily["day"].map(sp["sigma"]).astype(float),
-                        split_jump_deg=daily["day"].map(sp["jump_angle_deg"]).astype(float))
 
 
 def refit_orientation(states: pd.DataFrame, detections: pd.DataFrame, model: CameraModel,
@@ -587,7 +606,10 @@ def refit_orientation(states: pd.DataFrame, detections: pd.DataFrame, model: Cam
                f"dropped (geo_only), {counts['n_far_dropped']} beyond {cfg.max_range_m:g} m")
         return _result("no adsb", f"no usable ADS-B records: {why}", model, cfg, counts)
     tracks = _Tracks(st, 2.0 * cfg.dt_s, hermite=cfg.hermite)
-    week = _iterate(st, tracks, det, model, cfg, counts)
+    week, note = _iterate_wide(st, tracks, det, model, cfg, counts)
     if week.status != "ok" or not cfg.change_detection:
         return week
-    return _within_week(week, st, tracks, det, model, cfg, counts)
+    res = _within_week(week, st, tracks, det, model, cfg, counts)
+    if note and note not in res.message:  # the refit after a step replaced the week's message
+        res = replace(res, message=f"{res.message}; week fit {note}")
+    return res

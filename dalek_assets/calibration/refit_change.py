@@ -30,6 +30,7 @@ post-step -1.30, so the 1-deg alarm did not fire). So, after the week fit:
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, field
 from datetime import date
 from zoneinfo import ZoneInfo
@@ -41,7 +42,8 @@ from .camera import CameraModel
 from .extrinsic import ANGLE_NAMES, RotationFit, refine_rotation
 from .rotation import rotation_angle_deg
 
-__all__ = ["DAILY_COLUMNS", "StepFit", "daily_fits", "find_step", "local_days"]
+__all__ = ["DAILY_COLUMNS", "StepFit", "daily_fits", "daily_json", "find_step", "local_days",
+           "with_splits"]
 
 DAILY_COLUMNS = [
     "day", "n_aircraft", "n_points", "fitted",
@@ -157,3 +159,26 @@ def find_step(pairs: pd.DataFrame, days: np.ndarray, model: CameraModel, R_start
     found = sig >= min_sigma and ang >= min_jump_deg
     return StepFit(b if found else None, sig, f1.angles_deg - f0.angles_deg, ang, f0, f1, b,
                    splits)
+
+
+def daily_json(daily: pd.DataFrame) -> str:
+    """The per-day fits as a JSON list (day ISO, counts, angles and cluster errors)."""
+    keep = [c for c in daily.columns if c != "cov_deg2"]
+    recs = []
+    for r in daily[keep].to_dict("records"):
+        recs.append({k: (v.isoformat() if isinstance(v, date) else
+                         None if isinstance(v, float) and not np.isfinite(v) else
+                         round(v, 5) if isinstance(v, float) else
+                         bool(v) if isinstance(v, (bool, np.bool_)) else
+                         int(v) if isinstance(v, (int, np.integer)) else v)
+                     for k, v in r.items()})
+    return json.dumps(recs)
+
+
+def with_splits(daily: pd.DataFrame, splits: pd.DataFrame | None) -> pd.DataFrame:
+    """The daily table plus each day's split statistic (the step before that day)."""
+    if splits is None or splits.empty:
+        return daily.assign(split_sigma=np.nan, split_jump_deg=np.nan)
+    sp = splits.set_index("day")
+    return daily.assign(split_sigma=daily["day"].map(sp["sigma"]).astype(float),
+                        split_jump_deg=daily["day"].map(sp["jump_angle_deg"]).astype(float))

@@ -8,7 +8,8 @@ calibration is a row of the warehouse table ``calibrations`` keyed by (camera, k
 * kind ``intrinsic`` (K, distortion, image size) or ``extrinsic`` (rotation world ENU -> camera,
   translation, the (az, el, roll) it means, errors);
 * version 0 of each kind is the site file (method ``site``), derived from it whenever it is read,
-  so an edited site file is the new base; later versions are added by ``dalek calibrate
+  so an edited site file is the new base (its rows are (re)written to the table by every
+  ``add`` and by ``dalek calibration list``); later versions are added by ``dalek calibrate
   intrinsic`` and ``dalek calibration adopt`` and are never rewritten;
 * ``valid_from`` (a local day): a calibration is a piecewise-constant function of time. On a day
   D the version **in force** is the one with the latest ``valid_from <= D``, the highest version
@@ -37,7 +38,7 @@ from datetime import UTC, date, datetime
 import numpy as np
 import pandas as pd
 
-from dalek_assets.calibration.camera import CameraModel
+from dalek_assets.calibration.camera import CameraModel, moved_mask
 from dalek_assets.calibration.rotation import orientation_from_rotation
 from dalek_assets.warehouse.tables import CALIBRATIONS
 
@@ -321,9 +322,11 @@ class CalibrationRegistry:
             cfg = self.site.camera(int(camera))
             site_model = CameraModel.from_config(cfg, self.site)
             model = replace(site_model, K=i.K_matrix, dist=np.asarray(i.distortion),
-                            width=i.width, height=i.height)
+                            width=i.width, height=i.height, mask_array=None)
             if e.version != 0:
-                model = model.reoriented(e.R)
+                model = model.with_rotation(e.R)
+            if i.version != 0 or e.version != 0:
+                model = model.with_mask(moved_mask(site_model, model))
             self._models[key] = model
         return self._models[key], self.label(camera, day)
 

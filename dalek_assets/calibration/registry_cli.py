@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
-from datetime import date
+from datetime import date, timedelta
 
 import numpy as np
 
@@ -40,6 +40,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--valid-from", type=date.fromisoformat, default=None,
                    help="first local day it applies to (default: the week's Monday)")
     p.add_argument("--note", default="", help="why (recorded with the version)")
+    p.add_argument("--force", action="store_true",
+                   help="adopt even if the refit started from another calibration than now")
     p.add_argument("--json", action="store_true")
     p.add_argument("--warehouse", default=str(default_warehouse()))
     p.add_argument("--site", default=argparse.SUPPRESS)
@@ -70,6 +72,7 @@ def _summary(cal) -> dict:
 
 def run_list(args) -> int:
     reg = _registry(args)
+    reg.sync_site()  # the site file's version-0 rows, so SQL over `calibrations` lists them too
     rows = [_summary(v) for v in reg.versions(args.camera)]
     if args.day:
         for r in rows:
@@ -85,9 +88,12 @@ def run_list(args) -> int:
     return 0
 
 
-def adopt(reg, camera: int, week: date, valid_from: date | None = None, note: str = ""):
+def adopt(reg, camera: int, week: date, valid_from: date | None = None, note: str = "",
+          force: bool = False):
     """The new extrinsic version from the stored refit of (camera, week); raises ValueError
-    when that refit has no orientation."""
+    when that refit has no orientation, or started from another calibration than the one in
+    force now (it is stale: re-materialize it) unless ``force``. The errors stored are the
+    refit's cluster-robust ones (the README's pulls)."""
     from dalek_assets.calibration.registry import new_extrinsic
 
     wh = reg.warehouse
@@ -101,7 +107,14 @@ def adopt(reg, camera: int, week: date, valid_from: date | None = None, note: st
         raise ValueError(f"camera {camera} week {week}: the refit has no orientation "
                          f"({row['status']}: {row['message']})")
     info = wh.partition_info("extrinsic_refit", part) or {}
+    sunday = week + timedelta(days=6)
+    if not force and row["calibration"] != reg.label(camera, sunday):
+        raise ValueError(f"camera {camera} week {week}: the refit started from "
+                         f"{row['calibration']} but {reg.label(camera, sunday)} is in force now: "
+                         "re-materialize the refit first (or --force)")
     R = np.asarray(row["rotation"], dtype=float).reshape(3, 3)
+    errors = [row[f"{a}_err_cluster_deg"] for a in ("az", "el", "roll_abs")]
+    frame = [float(row[f"{a}_deg"]) for a in ("pitch", "yaw", "roll")]
     change = row["change_day"] or None
     post = np.array([row[f"post_change_{a}_deg"] for a in ("pitch", "yaw", "roll")], float)
     if change:  # the camera moved that day: adopt where it points after the change, from then
@@ -110,25 +123,28 @@ def adopt(reg, camera: int, week: date, valid_from: date | None = None, note: st
         from dalek_assets.calibration.extrinsic import rotation_from_camera_angles
 
         R = rotation_from_camera_angles(post, np.asarray(row["rotation_ref"], float).reshape(3, 3))
-    in_force = reg.in_force(camera, "extrinsic", week)
+        errors, frame = [float("nan")] * 3, [float(v) for v in post]
+    in_force = reg.in_force(camera, "extrinsic", sunday)
     provenance = {
         "refit": {"camera": camera, "week": week.isoformat(),
                   "data_version": info.get("data_version"), "run_id": info.get("run_id"),
                   "calibration_used": row["calibration"], "n_aircraft": int(row["n_aircraft"]),
                   "n_points": int(row["n_points"]), "days": json.loads(row["days"] or "[]"),
                   "pairs": wh.source_of("extrinsic_refit_pairs", part),
-                  "camera_frame_deg": [float(row[a]) for a in ("pitch_deg", "yaw_deg",
-                                                                "roll_deg")],
-                  "camera_frame_err_deg": [float(row[a]) for a in (
-                      "pitch_err_deg", "yaw_err_deg", "roll_err_deg")],
+                  "camera_frame_deg": frame,
+                  "camera_frame_err_cluster_deg": [float(row[f"{a}_err_cluster_deg"])
+                                                   for a in ("pitch", "yaw", "roll")],
                   "alarm": bool(row["alarm"]), "alarm_angles": row["alarm_angles"],
-                  "change_day": change, "orientation": "post-change fit" if change else "week"},
+                  "change_day": change,
+                  "orientation": "post-change split fit" if change and np.all(np.isfinite(post))
+                  else ("post-change refit" if change else "week")},
         "replaces_in_force": f"e{in_force.version}",
     }
-    cal = new_extrinsic(camera, R, valid_from=valid_from or week,
-                        t=reg.site_versions(camera)["extrinsic"].translation,
-                        errors_deg=(row["az_err_deg"], row["el_err_deg"], row["roll_abs_err_deg"]),
-                        rms_px=float(row["residual_rms_px"]), provenance=provenance, note=note)
+    center = reg.site_versions(camera)["extrinsic"]
+    center_enu = -np.asarray(center.R).T @ np.asarray(center.translation, dtype=float)
+    cal = new_extrinsic(camera, R, valid_from=valid_from or week, t=-R @ center_enu,
+                        errors_deg=errors, rms_px=float(row["residual_rms_px"]),
+                        provenance=provenance, note=note)
     return reg.add(cal)
 
 
@@ -150,7 +166,7 @@ def stale_after(reg, camera: int, since: date) -> dict[str, list[str]]:
 def run_adopt(args) -> int:
     reg = _registry(args)
     try:
-        saved = adopt(reg, args.camera, args.week, args.valid_from, args.note)
+        saved = adopt(reg, args.camera, args.week, args.valid_from, args.note, args.force)
     except (ValueError, KeyError) as exc:
         print(f"dalek calibration adopt: {exc}")
         return 2

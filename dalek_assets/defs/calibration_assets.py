@@ -43,10 +43,21 @@ with warnings.catch_warnings():
     warnings.simplefilter("ignore", dg.BetaWarning)
     WEEK_OF_DAYS = dg.MultiPartitionMapping({
         "camera": dg.DimensionPartitionMapping("camera", dg.IdentityPartitionMapping()),
-        "day": dg.DimensionPartitionMapping("week", dg.TimeWindowPartitionMapping()),
+        # the first week starts before the archive's first day: those days do not exist
+        "day": dg.DimensionPartitionMapping(
+            "week", dg.TimeWindowPartitionMapping(allow_nonexistent_upstream_partitions=True)),
     })
 
 ALARM_CHECK = "orientation_alarm"
+#: Partitioned (Dagster "preview"), so the UI keeps each camera-week's result: a failed week is
+#: not overwritten by the next camera's passing run.
+with warnings.catch_warnings():
+    warnings.simplefilter("ignore", dg.PreviewWarning)
+    ALARM_SPEC = dg.AssetCheckSpec(
+        ALARM_CHECK, asset="extrinsic_refit", blocking=False,
+        partitions_def=camera_week_partitions,
+        description="No camera-frame angle (pitch, yaw, roll) of the refit moved more than the "
+                    "threshold (1 deg) from the calibration in force.")
 
 
 def week_days(week: date) -> list[date]:
@@ -80,12 +91,9 @@ def _inputs(wh, camera: int, days: list[date]) -> dict[str, str]:
     return out
 
 
-def refit_history(wh, cameras) -> pd.DataFrame:
-    """Every stored refit of ``cameras`` with the calibration in force, for the figure."""
-    rows = []
-    for p in wh.partitions("extrinsic_refit"):
-        if int(p["camera"]) in cameras:
-            rows.append(wh.read_partition("extrinsic_refit", p))
+def refit_history(wh) -> pd.DataFrame:
+    """Every stored refit (all cameras, all weeks), for the figure."""
+    rows = [wh.read_partition("extrinsic_refit", p) for p in wh.partitions("extrinsic_refit")]
     return pd.concat(rows, ignore_index=True) if rows else pd.DataFrame()
 
 
@@ -103,10 +111,7 @@ def refit_history(wh, cameras) -> pd.DataFrame:
                      description="The (detection, ADS-B position) pairs each refit used."),
     ],
     check_specs=[*partition_check_specs("extrinsic_refit", "extrinsic_refit_pairs"),
-                 dg.AssetCheckSpec(ALARM_CHECK, asset="extrinsic_refit", blocking=False,
-                                   description="No camera-frame angle (pitch, yaw, roll) of the "
-                                               "refit moved more than the threshold (1 deg) "
-                                               "from the calibration in force.")],
+                 ALARM_SPEC],
     partitions_def=camera_week_partitions,
 )
 def extrinsic_refit(context: dg.AssetExecutionContext, site: SiteResource,
@@ -117,10 +122,9 @@ def extrinsic_refit(context: dg.AssetExecutionContext, site: SiteResource,
     fit_writes = PartitionWrites(context, "extrinsic_refit", lin.code_version)
     pair_writes = PartitionWrites(context, "extrinsic_refit_pairs", lin.code_version)
     fit_checks, pair_checks = RunChecks("extrinsic_refit"), RunChecks("extrinsic_refit_pairs")
-    alarms, statuses, cameras = [], {}, set()
+    alarms, statuses = [], {}
     for key in context.partition_keys:
         camera, week = split_camera_week(key)
-        cameras.add(camera)
         partition = {"camera": camera, "week": week}
         days = week_days(week)
         det, no_det = _read_days(wh, "detections", [{"camera": camera, "day": d} for d in days])
@@ -173,7 +177,7 @@ def extrinsic_refit(context: dg.AssetExecutionContext, site: SiteResource,
                   "threshold_deg": refit.alarm_threshold_deg,
                   "partitions_checked": len(context.partition_keys)},
     )
-    history = refit_history(wh, cameras)
+    history = refit_history(wh)
     figure = euler_orientation_figure(history) if len(history) else None
     plots = {"fig_euler_orientation": dg.MetadataValue.md(markdown_image(
         figure, "fig:euler_orientation"))} if figure else {}

@@ -32,9 +32,11 @@ def extrinsic_refit_problems(df: pd.DataFrame, threshold_deg: float) -> dict[str
         ok["rotation"].map(lambda r: r is None or len(r) != 9), "status"], n)
     ranges += _problem("negative counts", df.loc[
         (df[["n_aircraft", "n_points", "n_detections"]] < 0).any(axis=1), "status"], n)
-    moved = np.nan_to_num(np.abs(df[list(_ANGLES)].to_numpy(float))).max(axis=1) > threshold_deg
+    from dalek_assets.calibration.refit import orientation_alarm
+
+    moved = np.array([bool(orientation_alarm(r, threshold_deg)) for r in df.to_dict("records")])
     ranges += _problem("alarm disagrees with the angles", df.loc[
-        df["alarm"].to_numpy(bool) != (moved & (df["status"] == "ok").to_numpy()), "status"], n)
+        df["alarm"].to_numpy(bool) != moved, "status"], n)
     return {"keys": keys, "ranges": ranges}
 
 
