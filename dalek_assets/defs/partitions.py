@@ -25,14 +25,19 @@ def camera_day_key(camera: int | str, day: date | str) -> dg.MultiPartitionKey:
     return dg.MultiPartitionKey({"camera": str(int(camera)), "day": day_str})
 
 
-def split_camera_day(key: str | dg.MultiPartitionKey) -> tuple[int, date]:
-    """``"3|2024-01-05"`` -> (3, date(2024, 1, 5))."""
+def _split(key: str | dg.MultiPartitionKey, time_dim: str) -> tuple[int, date]:
+    """(camera, date) of a camera x ``time_dim`` key, a MultiPartitionKey or its string."""
     if isinstance(key, dg.MultiPartitionKey):
         dims = key.keys_by_dimension
     else:
-        camera, day = str(key).split("|")
-        dims = {"camera": camera, "day": day}
-    return int(dims["camera"]), date.fromisoformat(dims["day"])
+        camera, when = str(key).split("|")
+        dims = {"camera": camera, time_dim: when}
+    return int(dims["camera"]), date.fromisoformat(dims[time_dim])
+
+
+def split_camera_day(key: str | dg.MultiPartitionKey) -> tuple[int, date]:
+    """``"3|2024-01-05"`` -> (3, date(2024, 1, 5))."""
+    return _split(key, "day")
 
 
 #: Weeks of the weekly extrinsic refit: Monday to Sunday in the site's timezone (ISO weeks);
@@ -55,9 +60,4 @@ def camera_week_key(camera: int | str, week: date | str) -> dg.MultiPartitionKey
 
 def split_camera_week(key: str | dg.MultiPartitionKey) -> tuple[int, date]:
     """``"3|2024-01-08"`` -> (3, date(2024, 1, 8)), the camera and the week's Monday."""
-    if isinstance(key, dg.MultiPartitionKey):
-        dims = key.keys_by_dimension
-    else:
-        camera, week = str(key).split("|")
-        dims = {"camera": camera, "week": week}
-    return int(dims["camera"]), date.fromisoformat(dims["week"])
+    return _split(key, "week")

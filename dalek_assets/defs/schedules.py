@@ -22,6 +22,18 @@ camera_day_job = dg.define_asset_job(
 )
 
 
+def _local_date(context: dg.ScheduleEvaluationContext):
+    """The tick's date in the site's timezone."""
+    return context.scheduled_execution_time.astimezone(load_site().tz).date()
+
+
+def _per_camera(key_of, when):
+    """One run per camera of the partition ``key_of(camera, when)``, keyed by it."""
+    for camera in camera_partitions.get_partition_keys():
+        key = key_of(camera, when)
+        yield dg.RunRequest(run_key=str(key), partition_key=key)
+
+
 site_day_job = dg.define_asset_job(
     "site_day_job",
     selection=dg.AssetSelection.assets(*SITE_DAY_ASSETS),
@@ -38,8 +50,7 @@ site_day_job = dg.define_asset_job(
                 "the camera-days that read them.",
 )
 def daily_site_day_schedule(context: dg.ScheduleEvaluationContext):
-    tz = load_site().tz
-    yesterday = context.scheduled_execution_time.astimezone(tz).date() - timedelta(days=1)
+    yesterday = _local_date(context) - timedelta(days=1)
     return dg.RunRequest(run_key=yesterday.isoformat(), partition_key=yesterday.isoformat())
 
 
@@ -50,11 +61,8 @@ def daily_site_day_schedule(context: dg.ScheduleEvaluationContext):
     description="07:00 site time: one run per camera for the local day that just ended.",
 )
 def daily_camera_day_schedule(context: dg.ScheduleEvaluationContext):
-    tz = load_site().tz
-    yesterday = context.scheduled_execution_time.astimezone(tz).date() - timedelta(days=1)
-    for camera in camera_partitions.get_partition_keys():
-        key = camera_day_key(camera, yesterday)
-        yield dg.RunRequest(run_key=str(key), partition_key=key)
+    yesterday = _local_date(context) - timedelta(days=1)
+    yield from _per_camera(camera_day_key, yesterday)
 
 
 weekly_refit_job = dg.define_asset_job(
@@ -73,9 +81,5 @@ weekly_refit_job = dg.define_asset_job(
                 "the week that just ended.",
 )
 def weekly_refit_schedule(context: dg.ScheduleEvaluationContext):
-    tz = load_site().tz
-    today = context.scheduled_execution_time.astimezone(tz).date()
-    monday = today - timedelta(days=today.weekday() + 7)
-    for camera in camera_partitions.get_partition_keys():
-        key = camera_week_key(camera, monday)
-        yield dg.RunRequest(run_key=str(key), partition_key=key)
+    today = _local_date(context)
+    yield from _per_camera(camera_week_key, today - timedelta(days=today.weekday() + 7))
