@@ -47,7 +47,8 @@ def world(month, tmp_path):
             det = month.detections[(camera, day)][list(DETECTIONS.names)]
             wh.write_partition("detections", det, {"camera": camera, "day": day}, lin)
     defs = build_definitions({"warehouse": WarehouseResource(root=str(wh.root))})
-    return wh, defs, dg.DagsterInstance.ephemeral()
+    with dg.instance_for_test() as instance:
+        yield wh, defs, instance
 
 
 def _refit(defs, instance, camera, resources=None):
@@ -133,7 +134,8 @@ def test_missing_days_are_named_and_the_week_still_runs(month, tmp_path):
     wh.write_partition("detections", month.detections[(2, day)][list(DETECTIONS.names)],
                        {"camera": 2, "day": day}, lin)
     defs = build_definitions({"warehouse": WarehouseResource(root=str(wh.root))})
-    result = _refit(defs, dg.DagsterInstance.ephemeral(), 2)
+    with dg.instance_for_test() as instance:
+        result = _refit(defs, instance, 2)
     assert result.success
     row = wh.read_partition("extrinsic_refit", {"camera": 2, "week": WEEK}).iloc[0]
     assert row["days"] == '["2024-01-08"]'
