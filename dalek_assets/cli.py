@@ -273,6 +273,15 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("thermal", help="thermal calibration and the paper's worked example")
     thermal_cli.add_arguments(p)
 
+    from dalek_assets.census import limits_cli, review_cli
+
+    p = sub.add_parser("review", help="the census review queue: export images + CSV, import labels")
+    review_cli.add_arguments(p)
+
+    p = sub.add_parser("limits", help="the outlier count's 95 %% CL upper limit (hepstats)")
+    limits_cli.add_arguments(p)
+    p.set_defaults(func=limits_cli.run)
+
     p = sub.add_parser("report", help="write a report's figures and tables")
     rp = p.add_subparsers(dest="report", required=True)
     q = rp.add_parser("adsb", help="acceptance and efficiency of ADS-B aircraft (PNG + CSV)")

@@ -24,6 +24,13 @@ from dalek_assets.defs.adsb_assets import (
 )
 from dalek_assets.defs.adsb_live import ADSB_LIVE_JOBS, ADSB_LIVE_SCHEDULES, adsb_live_resources
 from dalek_assets.defs.calibration_assets import extrinsic_refit
+from dalek_assets.defs.census_assets import (
+    CENSUS_CHECKS,
+    census_models,
+    outlier_limit,
+    review,
+    trajectory_census,
+)
 from dalek_assets.defs.checks import freshness_checks
 from dalek_assets.defs.detection_assets import detections
 from dalek_assets.defs.ingest_assets import recording_efficiency, video_segments
@@ -41,7 +48,7 @@ from dalek_assets.defs.versions import asset_code_versions
 
 ASSETS = (video_segments, recording_efficiency, detections, tracks, trajectories,
           adsb_states, weather_hourly, adsb_projections, adsb_matches, acceptance_efficiency,
-          extrinsic_refit)
+          extrinsic_refit, trajectory_census, census_models, outlier_limit)
 
 
 def versioned_assets(resources: Mapping[str, object]) -> list[dg.AssetsDefinition]:
@@ -57,8 +64,8 @@ def build_definitions(resources: Mapping[str, object] | None = None) -> dg.Defin
     """The code location, with the default resources updated by ``resources``."""
     resources = {**default_resources(), **adsb_live_resources(), **(resources or {})}
     return dg.Definitions(
-        assets=versioned_assets(resources),
-        asset_checks=[*freshness_checks(), *FILE_CHECKS],
+        assets=[*versioned_assets(resources), review],
+        asset_checks=[*freshness_checks(), *FILE_CHECKS, *CENSUS_CHECKS],
         jobs=[site_day_job, camera_day_job, weekly_refit_job, *ADSB_LIVE_JOBS],
         schedules=[daily_site_day_schedule, daily_camera_day_schedule, weekly_refit_schedule,
                    *ADSB_LIVE_SCHEDULES],

@@ -21,8 +21,11 @@ import dagster as dg
 from dalek_assets.defs.partitions import (
     camera_day_key,
     camera_day_partitions,
+    camera_month_key,
+    camera_month_partitions,
     camera_week_key,
     camera_week_partitions,
+    census_camera_partitions,
     day_partitions,
 )
 from dalek_assets.defs.resources import ArchiveResource, WarehouseResource, default_resources
@@ -65,14 +68,16 @@ def materialize_archive(defs: dg.Definitions, cameras, days, instance: dg.Dagste
                         **kwargs) -> Iterator[tuple[str, dg.ExecuteInProcessResult, float]]:
     """Materialize every asset of ``defs`` for ``cameras`` x ``days``, one run per partition,
     in dependency order: each day's site-wide assets (the camera-days' ADS-B projections read
-    them), then every camera-day, then each camera-week's extrinsic refit, then the archive-wide
-    ones. Yields (what, result, seconds); ``kwargs`` go to ``dg.materialize`` (run_config,
-    tags, raise_on_error ...)."""
+    them), then every camera-day, each camera-week's extrinsic refit, each camera-month's census,
+    then the archive-wide ones (ADS-B acceptance, census models, outlier limit). Yields (what,
+    result, seconds); ``kwargs`` go to ``dg.materialize`` (run_config, tags, raise_on_error ...).
+    """
     assets = [*defs.assets, *defs.asset_checks]
 
     def of(partitions_def):
         return dg.AssetSelection.assets(
-            *[a for a in defs.assets if getattr(a, "partitions_def", None) == partitions_def])
+            *[a for a in defs.assets if a.is_executable  # not the external `review`
+              and a.partitions_def == partitions_def])
 
     runs = [(f"day {d} (ADS-B, weather)", of(day_partitions), d.isoformat()) for d in days]
     runs += [(f"camera-day {camera_day_key(c, d)}", of(camera_day_partitions),
@@ -80,7 +85,13 @@ def materialize_archive(defs: dg.Definitions, cameras, days, instance: dg.Dagste
     weeks = sorted({d - timedelta(days=d.weekday()) for d in days})
     runs += [(f"camera-week {camera_week_key(c, w)} (extrinsic refit)", of(camera_week_partitions),
               str(camera_week_key(c, w))) for c in cameras for w in weeks]
-    runs.append(("the archive-wide ADS-B acceptance", of(None), None))
+    months = sorted({d.replace(day=1) for d in days})
+    census_cameras = [c for c in cameras
+                      if str(c) in census_camera_partitions.get_partition_keys()]
+    runs += [(f"camera-month {camera_month_key(c, m)} (census)", of(camera_month_partitions),
+              str(camera_month_key(c, m))) for c in census_cameras for m in months]
+    runs.append(("the archive-wide ADS-B acceptance, census models and outlier limit", of(None),
+                 None))
     for label, selection, key in runs:
         t = time.monotonic()
         result = dg.materialize(assets, selection=selection, partition_key=key,
@@ -127,6 +138,19 @@ def run_demo(seed: int, archive: Path, warehouse: Path) -> int:
         "round(acceptance, 3) as acceptance, round(efficiency, 3) as efficiency "
         "from acceptance_binned where variable = 'slant_range_km' and in_range > 0 "
         "order by lo",
+        "select camera, month, count(*) as trajectories, count(*) filter (where included) "
+        "as included, round(median(value) filter (where included), 3) as median_sinuosity, "
+        "round(max(value) filter (where included), 3) as max_sinuosity "
+        "from trajectory_census group by all order by all",
+        "select model, round(bandwidth, 4) as bandwidth, round(log_likelihood, 2) as "
+        "log_likelihood_test, n_train, n_test, best from census_density "
+        "order by log_likelihood desc",
+        "select band, trajectories, round(fraction, 3) as fraction from census_bands order by lo",
+        "select count(*) as flagged, round(any_value(threshold), 4) as threshold "
+        "from flagged_trajectories",
+        "select name, round(value, 3) as value, round(uncertainty, 3) as uncertainty "
+        "from outlier_limit where name in ('N^obs', 'N_flag', 'N_s^obs', 'N_b', 'N_s', "
+        "'observed limit CLs+b', 'expected limit CLs+b', 'observed limit CLs')",
     ):
         print(sql)
         print(format_table(*wh.query(sql)))
@@ -135,6 +159,13 @@ def run_demo(seed: int, archive: Path, warehouse: Path) -> int:
           f"{manifest.params['segment_seconds']} s per sampled hour, so its recording "
           "efficiencies and its ADS-B acceptance are small by design; a real archive records "
           "whole schedule windows. Aircraft are counted once per day (icao24, day).\n")
+    from dalek_assets.census.review import export_review
+
+    review_dir = warehouse.parent / "review"
+    exported = export_review(wh, review_dir)
+    print(f"review queue: {exported.rows} flagged trajectories ({exported.prefilled} pre-filled "
+          f"as airplanes from ADS-B matches) -> {exported.csv_path} and "
+          f"{len(exported.images)} daily summary images in {review_dir}\n")
     print(f"archive:   {archive}\nwarehouse: {warehouse} (DuckDB catalogue {wh.db_path.name})")
     print(f"done in {time.monotonic() - t0:.1f} s\n")
     dalek, dagster = _command("dalek"), _command("dagster", project_root())
@@ -143,6 +174,10 @@ def run_demo(seed: int, archive: Path, warehouse: Path) -> int:
     print("Next (copy as printed; or `source .venv/bin/activate` first to use the bare names):")
     print(f"  {dalek} sql \"select * from video_segments where status <> 'ok'\"{where}")
     print(f"  {dalek} report adsb --out adsb-report{where}   # fig:adsb_eff ... as PNG + CSV")
+    print(f"  {dalek} review import {shlex.quote(str(review_dir / 'review.csv'))} --reviewer NAME"
+          f"{where}   # after filling in categories")
+    print(f"  {dalek} limits{where}   # the outlier limit; `{dalek} limits --paper` for the "
+          "paper's")
     print(f"  any DuckDB client, read-only: {wh.db_path}")
     print(f"  cd {shlex.quote(str(project_root()))} && {dagster} dev    # then open "
           "http://localhost:3000 and backfill from Assets > Materialize")

@@ -61,3 +61,27 @@ def camera_week_key(camera: int | str, week: date | str) -> dg.MultiPartitionKey
 def split_camera_week(key: str | dg.MultiPartitionKey) -> tuple[int, date]:
     """``"3|2024-01-08"`` -> (3, date(2024, 1, 8)), the camera and the week's Monday."""
     return _split(key, "week")
+
+
+#: The census (paper, "Toy Outlier Search") covers the hemispherical cameras only (the zenith
+#: camera is excluded, as in the paper), a local calendar month per partition: see
+#: ``census_assets`` for why a month.
+census_camera_partitions = dg.StaticPartitionsDefinition(
+    [str(c.id) for c in _site.cameras if c.elevation_deg < 90.0])
+month_partitions = dg.MonthlyPartitionsDefinition(start_date=ARCHIVE_START,
+                                                  timezone=_site.timezone)
+camera_month_partitions = dg.MultiPartitionsDefinition(
+    {"camera": census_camera_partitions, "month": month_partitions}
+)
+
+
+def camera_month_key(camera: int | str, month: date | str) -> dg.MultiPartitionKey:
+    """The Dagster key of a camera-month partition, ``"<camera>|<YYYY-MM-01>"``."""
+    day = month if isinstance(month, date) else date.fromisoformat(str(month))
+    return dg.MultiPartitionKey({"camera": str(int(camera)), "month": day.replace(day=1)
+                                 .isoformat()})
+
+
+def split_camera_month(key: str | dg.MultiPartitionKey) -> tuple[int, date]:
+    """``"3|2024-01-01"`` -> (3, date(2024, 1, 1)), the camera and the month's first day."""
+    return _split(key, "month")

@@ -141,6 +141,50 @@ class RefitResource(dg.ConfigurableResource):
                            min_aircraft=self.min_aircraft, geo_only=self.geo_only)
 
 
+class CensusResource(dg.ConfigurableResource):
+    """The census and its outlier selection (paper, "Toy Outlier Search"): trajectories with at
+    least ``min_points`` (sky) points, spline-smoothed (``smoothing`` "spline", the box-centre
+    noise ``sigma_px`` setting how much), the outlier ``metric`` by name (sinuosity, whose chord
+    floor is ``chord_floor_px``), the density models' held-out split (``test_fraction``,
+    ``seed``) and fixed bandwidth, and the threshold: the ``threshold_percentile`` of the metric,
+    or ``threshold_value`` when set (> 0)."""
+
+    min_points: int = 4
+    metric: str = "sinuosity"
+    chord_floor_px: float = 1.0
+    smoothing: str = "spline"
+    sigma_px: float = 1.0
+    seed: int = 20240101
+    test_fraction: float = 0.2
+    fixed_bandwidth: float = 0.1
+    threshold_percentile: float = 75.0
+    threshold_value: float = 0.0
+
+    def config(self):
+        from dalek_assets.census.census import CensusConfig
+
+        params = (("chord_floor_px", self.chord_floor_px),) if self.metric == "sinuosity" else ()
+        return CensusConfig(min_points=self.min_points, metric=self.metric,
+                            metric_params=params, smoothing=self.smoothing,
+                            sigma_px=self.sigma_px)
+
+
+class LimitResource(dg.ConfigurableResource):
+    """The counting experiment's systematic inputs (paper, "Likelihood Analysis"): detection
+    recall (the sinuosity uncertainty), the path-length uncertainty of a sawtooth, the
+    uncertainty on the ambiguous fraction, and the pipeline efficiency; the confidence level and
+    the likelihood (``model``: "gaussian" reproduces the paper, "poisson" is hepstats' counting
+    example, see the README)."""
+
+    recall: float = 0.63
+    length_err: float = 0.50
+    alpha_err: float = 0.10
+    efficiency: float = 0.80
+    efficiency_err: float = 0.20
+    cl: float = 0.95
+    model: str = "gaussian"
+
+
 class WeatherResource(dg.ConfigurableResource):
     """Hourly weather: ``mode`` "auto" reads the archive's ``weather/<day>.json`` when it exists
     (the simulator writes them) and asks Open-Meteo otherwise; "files" or "open-meteo" force one.
@@ -171,6 +215,8 @@ def default_resources() -> dict[str, dg.ConfigurableResource]:
         "tracker": TrackerResource(),
         "adsb": AdsbResource(),
         "refit": RefitResource(),
+        "census": CensusResource(),
+        "limits": LimitResource(),
         "weather": WeatherResource(api_key=_env_or(OPEN_METEO_KEY_ENV_VAR, "")),
     }
 

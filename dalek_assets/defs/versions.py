@@ -63,7 +63,16 @@ STAGE_MODULES: dict[str, tuple[str, ...]] = {
                         "dalek_assets.warehouse.calibration_validation"),
     "acceptance_efficiency": ("dalek_assets.adsb.acceptance", "dalek_assets.adsb.plots",
                               "dalek_assets.adsb.size_distribution"),
+    "trajectory_census": ("dalek_assets.census.census", "dalek_assets.warehouse.census_validation"),
+    "census_models": ("dalek_assets.census.counts", "dalek_assets.census.density",
+                      "dalek_assets.census.density_plots", "dalek_assets.census.threshold",
+                      "dalek_assets.warehouse.census_validation"),
+    "outlier_limit": ("dalek_assets.census.counts", "dalek_assets.census.limits",
+                      "dalek_assets.census.brazil", "dalek_assets.census.review",
+                      "dalek_assets.warehouse.census_validation"),
 }
+#: The archive-wide outputs of the census_models multi-asset (one code version).
+CENSUS_MODEL_TABLES = ("census_density", "census_bands", "flagged_trajectories")
 
 
 def _module_file(name: str) -> Path | None:
@@ -175,6 +184,8 @@ def asset_code_versions(resources: Mapping[str, object]) -> dict[str, str]:
     """Asset name -> code version, for the resources a code location is defined with."""
     from dalek_assets.defs.resources import (
         AdsbResource,
+        CensusResource,
+        LimitResource,
         RefitResource,
         WeatherResource,
         resolved,
@@ -215,4 +226,13 @@ def asset_code_versions(resources: Mapping[str, object]) -> dict[str, str]:
     versions["extrinsic_refit_pairs"] = versions["extrinsic_refit"]
     for name in ACCEPTANCE_TABLES:
         versions[name] = stage_version("acceptance_efficiency", states_cfg)
+    census = (resources.get("census") or CensusResource()).model_dump()
+    # the per-trajectory census does not use the density models' or the threshold's settings
+    per_trajectory = {k: census[k] for k in ("min_points", "metric", "chord_floor_px",
+                                             "smoothing", "sigma_px")}
+    versions["trajectory_census"] = stage_version("trajectory_census", per_trajectory)
+    for name in CENSUS_MODEL_TABLES:
+        versions[name] = stage_version("census_models", census)
+    limits = (resources.get("limits") or LimitResource()).model_dump()
+    versions["outlier_limit"] = stage_version("outlier_limit", {**census, **limits})
     return versions

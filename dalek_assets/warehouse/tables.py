@@ -350,6 +350,85 @@ EXTRINSIC_REFIT_PAIRS = pa.schema(
     ]
 )
 
+CAMERA_MONTH_KEYS = [pa.field("camera", pa.int16()), pa.field("month", pa.date32())]
+#: The census of trajectories (paper, "Toy Outlier Search"): one row per trajectory of a
+#: hemispherical camera (1-7) in a local month; ``month`` is the month's first day. A
+#: trajectory the census cannot use keeps its row with ``included`` false and the ``reason``.
+#: ``metric``/``value``: the outlier metric (sinuosity by default) of the spline-smoothed path.
+TRAJECTORY_CENSUS = pa.schema(
+    [
+        pa.field("trajectory_id", pa.int64()),  # the track_id of `tracks` / `trajectories`
+        pa.field("day", pa.date32()),
+        pa.field("points", pa.int32()),
+        pa.field("sky_points", pa.int32()),
+        pa.field("start_utc", UTC_TS),
+        pa.field("end_utc", UTC_TS),
+        pa.field("included", pa.bool_()),
+        pa.field("reason", pa.string()),  # "" when included
+        *_f64("raw_path_length_px", "raw_start_end_px", "path_length_px", "start_end_px"),
+        pa.field("metric", pa.string()),
+        pa.field("value", pa.float64()),
+        pa.field("source", pa.string()),
+    ]
+)
+#: Held-out log-likelihood of each density model of log(metric) (tab:log_likelihood_comparison).
+CENSUS_DENSITY = pa.schema(
+    [
+        pa.field("model", pa.string()),
+        pa.field("bandwidth", pa.float64()),  # in log(metric) units; NaN for the Gaussian
+        pa.field("log_likelihood", pa.float64()),
+        *_i64("n_train", "n_test", "seed"),
+        pa.field("best", pa.bool_()),
+    ]
+)
+#: The paper's three sinuosity bands and how many included trajectories fall in each.
+CENSUS_BANDS = pa.schema(
+    [
+        pa.field("band", pa.string()),
+        *_f64("lo", "hi"),
+        pa.field("trajectories", pa.int64()),
+        pa.field("fraction", pa.float64()),
+    ]
+)
+#: The trajectories above the census threshold: the review queue.
+FLAGGED_TRAJECTORIES = pa.schema(
+    [
+        pa.field("camera", pa.int16()),
+        pa.field("day", pa.date32()),
+        pa.field("trajectory_id", pa.int64()),
+        pa.field("metric", pa.string()),
+        *_f64("value", "threshold"),
+        pa.field("band", pa.string()),
+    ]
+)
+#: Manual review labels, append-only: one partition per imported file (``batch``), so a changed
+#: label is a new row and the history stays; the label in force is the latest ``reviewed_at``.
+REVIEW_KEYS = [pa.field("batch", pa.string())]
+REVIEW = pa.schema(
+    [
+        pa.field("trajectory_id", pa.int64()),
+        pa.field("camera", pa.int16()),
+        pa.field("day", pa.date32()),
+        pa.field("category", pa.string()),
+        pa.field("callsign", pa.string()),
+        pa.field("automatic", pa.bool_()),  # pre-filled from an ADS-B match, not by a person
+        pa.field("reviewer", pa.string()),
+        pa.field("reviewed_at", UTC_TS),
+        pa.field("note", pa.string()),
+        pa.field("source_file", pa.string()),
+        pa.field("line", pa.int32()),
+    ]
+)
+#: The counting experiment and its limit (paper, "Likelihood Analysis"): one row per named
+#: quantity (N^obs, N_flag, N_s^obs, alpha, N_b, N_s, the limits ...), value and uncertainty.
+OUTLIER_LIMIT = pa.schema(
+    [
+        pa.field("name", pa.string()),
+        *_f64("value", "uncertainty"),
+        pa.field("note", pa.string()),
+    ]
+)
+
 #: table name -> (partition key fields, data fields)
 TABLES: dict[str, tuple[list[pa.Field], pa.Schema]] = {
     "video_segments": (CAMERA_DAY_KEYS, VIDEO_SEGMENTS),
@@ -371,6 +450,12 @@ TABLES: dict[str, tuple[list[pa.Field], pa.Schema]] = {
     "calibrations": (CALIBRATION_KEYS, CALIBRATIONS),
     "extrinsic_refit": (CAMERA_WEEK_KEYS, EXTRINSIC_REFIT),
     "extrinsic_refit_pairs": (CAMERA_WEEK_KEYS, EXTRINSIC_REFIT_PAIRS),
+    "trajectory_census": (CAMERA_MONTH_KEYS, TRAJECTORY_CENSUS),
+    "census_density": ([], CENSUS_DENSITY),
+    "census_bands": ([], CENSUS_BANDS),
+    "flagged_trajectories": ([], FLAGGED_TRAJECTORIES),
+    "review": (REVIEW_KEYS, REVIEW),
+    "outlier_limit": ([], OUTLIER_LIMIT),
 }
 
 
