@@ -37,7 +37,11 @@ from dalek_assets.defs.ingest_assets import recording_efficiency, video_segments
 from dalek_assets.defs.resources import default_resources
 from dalek_assets.defs.schedules import (
     camera_day_job,
+    census_job,
+    census_month_job,
     daily_camera_day_schedule,
+    daily_census_models_schedule,
+    daily_census_schedule,
     daily_site_day_schedule,
     site_day_job,
     weekly_refit_job,
@@ -66,9 +70,10 @@ def build_definitions(resources: Mapping[str, object] | None = None) -> dg.Defin
     return dg.Definitions(
         assets=[*versioned_assets(resources), review],
         asset_checks=[*freshness_checks(), *FILE_CHECKS, *CENSUS_CHECKS],
-        jobs=[site_day_job, camera_day_job, weekly_refit_job, *ADSB_LIVE_JOBS],
+        jobs=[site_day_job, camera_day_job, weekly_refit_job, census_month_job, census_job,
+              *ADSB_LIVE_JOBS],
         schedules=[daily_site_day_schedule, daily_camera_day_schedule, weekly_refit_schedule,
-                   *ADSB_LIVE_SCHEDULES],
+                   daily_census_schedule, daily_census_models_schedule, *ADSB_LIVE_SCHEDULES],
         resources=resources,
         executor=dg.in_process_executor,
     )

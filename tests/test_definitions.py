@@ -91,3 +91,26 @@ def test_weekly_refit_schedule_and_the_week_reads_its_seven_camera_days():
         f"3|2024-01-{d:02d}" for d in range(8, 15)]
     checks = {k.name for k in graph.get(dg.AssetKey("extrinsic_refit")).check_keys}
     assert "orientation_alarm" in checks
+
+
+def test_daily_census_schedules_rerun_the_month_of_yesterday():
+    repo = defs.get_repository_def()
+    month = repo.get_schedule_def("daily_census_schedule")
+    models = repo.get_schedule_def("daily_census_models_schedule")
+    tz = ZoneInfo("America/New_York")
+    with dg.instance_for_test() as instance:
+        def requests(schedule, when):
+            ctx = dg.build_schedule_context(instance=instance, scheduled_execution_time=when,
+                                            repository_def=repo)
+            return list(schedule.evaluate_tick(ctx).run_requests)
+
+        first = requests(month, datetime(2024, 3, 1, 10, 0, tzinfo=tz))  # yesterday: Feb 29
+        second = requests(month, datetime(2024, 3, 2, 10, 0, tzinfo=tz))  # yesterday: Mar 1
+        archive = requests(models, datetime(2024, 3, 2, 11, 0, tzinfo=tz))
+    assert sorted(r.partition_key for r in first) == [f"{c}|2024-02-01" for c in range(1, 8)]
+    assert sorted(r.partition_key for r in second) == [f"{c}|2024-03-01" for c in range(1, 8)]
+    assert len({r.run_key for r in first + second}) == 14  # a new run every day
+    assert len(archive) == 1 and archive[0].partition_key is None
+    graph = repo.asset_graph
+    assert graph.get(dg.AssetKey("outlier_limit")).partitions_def is None
+    assert dg.AssetKey("review") in graph.get(dg.AssetKey("outlier_limit")).parent_keys

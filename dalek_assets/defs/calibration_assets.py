@@ -26,7 +26,7 @@ from dalek_assets.calibration.refit import orientation_alarm, refit_orientation
 from dalek_assets.calibration.registry import CalibrationRegistry
 from dalek_assets.defs.checks import RunChecks, partition_check_specs
 from dalek_assets.defs.metadata import PartitionWrites, lineage
-from dalek_assets.defs.partitions import camera_week_partitions, split_camera_week
+from dalek_assets.defs.partitions import camera_week_partitions, days_of, split_camera_week
 from dalek_assets.defs.resources import RefitResource, SiteResource, WarehouseResource
 from dalek_assets.reconstruction.detection_plots import markdown_image
 from dalek_assets.warehouse.calibration_validation import (
@@ -37,16 +37,8 @@ from dalek_assets.warehouse.tables import EXTRINSIC_REFIT, EXTRINSIC_REFIT_PAIRS
 
 __all__ = ["extrinsic_refit"]
 
-#: Same camera, the seven local days of the week (the mapping is Dagster "beta": its warning
-#: at every import is noise for our users).
-with warnings.catch_warnings():
-    warnings.simplefilter("ignore", dg.BetaWarning)
-    WEEK_OF_DAYS = dg.MultiPartitionMapping({
-        "camera": dg.DimensionPartitionMapping("camera", dg.IdentityPartitionMapping()),
-        # the first week starts before the archive's first day: those days do not exist
-        "day": dg.DimensionPartitionMapping(
-            "week", dg.TimeWindowPartitionMapping(allow_nonexistent_upstream_partitions=True)),
-    })
+#: Same camera, the seven local days of the week.
+WEEK_OF_DAYS = days_of("week")
 
 ALARM_CHECK = "orientation_alarm"
 #: Partitioned (Dagster "preview"), so the UI keeps each camera-week's result: a failed week is

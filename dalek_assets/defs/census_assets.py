@@ -17,7 +17,6 @@ and a late day re-runs one camera-month. The camera dimension lists the hemisphe
 only: camera 8 (the zenith camera) is excluded from the census, as in the paper.
 """
 
-import warnings
 from datetime import date
 
 import dagster as dg
@@ -33,7 +32,7 @@ from dalek_assets.census.threshold import band_counts, band_labels, census_thres
 from dalek_assets.defs.adsb_assets import _inputs_digest
 from dalek_assets.defs.checks import RunChecks, partition_check_specs
 from dalek_assets.defs.metadata import PartitionWrites, lineage
-from dalek_assets.defs.partitions import camera_month_partitions, split_camera_month
+from dalek_assets.defs.partitions import camera_month_partitions, days_of, split_camera_month
 from dalek_assets.defs.resources import CensusResource, LimitResource, WarehouseResource
 from dalek_assets.reconstruction.detection_plots import markdown_image
 from dalek_assets.textfmt import format_table
@@ -47,14 +46,8 @@ from dalek_assets.warehouse.census_validation import (
 
 __all__ = ["census_models", "outlier_limit", "review", "trajectory_census"]
 
-#: Same camera, the local days inside the month ("beta" mapping: its import warning is noise).
-with warnings.catch_warnings():
-    warnings.simplefilter("ignore", dg.BetaWarning)
-    MONTH_OF_DAYS = dg.MultiPartitionMapping({
-        "camera": dg.DimensionPartitionMapping("camera", dg.IdentityPartitionMapping()),
-        "day": dg.DimensionPartitionMapping(
-            "month", dg.TimeWindowPartitionMapping(allow_nonexistent_upstream_partitions=True)),
-    })
+#: Same camera, the local days inside the month.
+MONTH_OF_DAYS = days_of("month")
 
 
 def _month_days(wh, camera: int, month: date) -> list[date]:

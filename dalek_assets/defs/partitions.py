@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from datetime import date
 
 import dagster as dg
@@ -68,8 +69,10 @@ def split_camera_week(key: str | dg.MultiPartitionKey) -> tuple[int, date]:
 #: ``census_assets`` for why a month.
 census_camera_partitions = dg.StaticPartitionsDefinition(
     [str(c.id) for c in _site.cameras if c.elevation_deg < 90.0])
+#: ``end_offset=1``: the month in progress is a partition too (the daily census re-runs it as
+#: its days arrive), not only the months that have ended.
 month_partitions = dg.MonthlyPartitionsDefinition(start_date=ARCHIVE_START,
-                                                  timezone=_site.timezone)
+                                                  timezone=_site.timezone, end_offset=1)
 camera_month_partitions = dg.MultiPartitionsDefinition(
     {"camera": census_camera_partitions, "month": month_partitions}
 )
@@ -85,3 +88,17 @@ def camera_month_key(camera: int | str, month: date | str) -> dg.MultiPartitionK
 def split_camera_month(key: str | dg.MultiPartitionKey) -> tuple[int, date]:
     """``"3|2024-01-01"`` -> (3, date(2024, 1, 1)), the camera and the month's first day."""
     return _split(key, "month")
+
+
+def days_of(time_dim: str) -> dg.MultiPartitionMapping:
+    """Camera x ``time_dim`` (week, month) -> the same camera's local days inside it. The days
+    before the archive's first one (the first week starts on the Monday before it) do not exist
+    and are allowed. The mapping is Dagster "beta": its warning at every import is noise."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", dg.BetaWarning)
+        return dg.MultiPartitionMapping({
+            "camera": dg.DimensionPartitionMapping("camera", dg.IdentityPartitionMapping()),
+            "day": dg.DimensionPartitionMapping(
+                time_dim,
+                dg.TimeWindowPartitionMapping(allow_nonexistent_upstream_partitions=True)),
+        })

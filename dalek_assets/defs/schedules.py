@@ -1,12 +1,19 @@
-"""Schedules: every morning (site time) yesterday's site-day and camera-day partitions; every
-Monday the weekly extrinsic refit of the week that just ended."""
+"""Schedules: every morning (site time) yesterday's site-day and camera-day partitions, then the
+census of yesterday's month and the archive-wide census models and limit; every Monday the
+weekly extrinsic refit of the week that just ended."""
 
 
 from datetime import timedelta
 
 import dagster as dg
 
-from dalek_assets.defs.partitions import camera_day_key, camera_partitions, camera_week_key
+from dalek_assets.defs.partitions import (
+    camera_day_key,
+    camera_month_key,
+    camera_partitions,
+    camera_week_key,
+    census_camera_partitions,
+)
 from dalek_assets.site import load_site
 
 CAMERA_DAY_ASSETS = ("video_segments", "recording_efficiency", "detections",
@@ -83,3 +90,46 @@ weekly_refit_job = dg.define_asset_job(
 def weekly_refit_schedule(context: dg.ScheduleEvaluationContext):
     today = _local_date(context)
     yield from _per_camera(camera_week_key, today - timedelta(days=today.weekday() + 7))
+
+
+census_month_job = dg.define_asset_job(
+    "census_month_job",
+    selection=dg.AssetSelection.assets("trajectory_census"),
+    description="The census of one hemispherical camera and one local month.",
+    executor_def=dg.in_process_executor,
+)
+CENSUS_ASSETS = ("census_density", "census_bands", "flagged_trajectories", "outlier_limit")
+census_job = dg.define_asset_job(
+    "census_job",
+    selection=dg.AssetSelection.assets(*CENSUS_ASSETS),
+    description="The archive-wide census: density models, threshold and flagged trajectories, "
+                "and the outlier limit.",
+    executor_def=dg.in_process_executor,
+)
+
+
+@dg.schedule(
+    job=census_month_job,
+    cron_schedule="0 10 * * *",
+    execution_timezone=load_site().timezone,
+    description="10:00 site time (after the camera-days): the census of the month holding the "
+                "local day that just ended, one run per hemispherical camera.",
+)
+def daily_census_schedule(context: dg.ScheduleEvaluationContext):
+    yesterday = _local_date(context) - timedelta(days=1)
+    for camera in census_camera_partitions.get_partition_keys():
+        key = camera_month_key(camera, yesterday)
+        # the month is re-run every day: the run key names the day that was added
+        yield dg.RunRequest(run_key=f"{key}@{yesterday}", partition_key=key)
+
+
+@dg.schedule(
+    job=census_job,
+    cron_schedule="0 11 * * *",
+    execution_timezone=load_site().timezone,
+    description="11:00 site time (after the month's census): the density models, the flagged "
+                "trajectories and the outlier limit over the whole archive.",
+)
+def daily_census_models_schedule(context: dg.ScheduleEvaluationContext):
+    yesterday = _local_date(context) - timedelta(days=1)
+    return dg.RunRequest(run_key=yesterday.isoformat())
