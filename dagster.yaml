@@ -17,13 +17,37 @@ compute_logs:
   config:
     base_dir: .dagster/compute_logs
 
-# Backfills queue their runs; two at a time suits a 2-core machine (each camera-day run decodes
-# video on one core). Raise it on a bigger host.
+# Backfills queue their runs (the queued run coordinator; the limits are under `concurrency`,
+# which Dagster >= 1.10 reads instead of the coordinator's own config). Two runs at a time suits a
+# 2-core machine; raise it on a bigger host.
 run_coordinator:
   module: dagster._core.run_coordinator
   class: QueuedRunCoordinator
-  config:
+
+concurrency:
+  runs:
     max_concurrent_runs: 2
+  pools:
+    # The only pool is `detector` (the detections asset): at most one run with detection in
+    # progress. onnxruntime uses every core a run may use, so a second detection run would only
+    # split the cores; the other run slot goes to cheap chunked runs. `run`: a detection run
+    # waits in the queue, not holding a run slot (and in-process runs, `dalek demo` and the
+    # tests, claim no slot). On an N-core worker pool: the number of detection workers.
+    default_limit: 1
+    granularity: run
+
+# A run whose worker crashed (killed, lost node) is retried, twice at most; a run that failed in
+# an asset or a check is not (deterministic: the assets' own retry policies cover transient I/O).
+run_retries:
+  enabled: true
+  max_retries: 2
+  retry_on_asset_or_op_failure: false
+
+# Declarative automation (downstream camera-day assets follow upstream materializations) runs
+# as the default automation condition sensor; the daemon evaluates it every 30 s once it is on
+# (UI: Automation > default_automation_condition_sensor, or `dagster sensor start`).
+auto_materialize:
+  use_sensors: true
 
 telemetry:
   enabled: false

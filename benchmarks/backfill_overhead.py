@@ -50,7 +50,10 @@ def run_stats(project: Path) -> list[dict]:
                 if "compute_s" in mat.metadata and mat.asset_key.path[0] != "detection_segments":
                     compute += float(mat.metadata["compute_s"].value)
             rows.append({
-                "partition": record.dagster_run.tags.get("dagster/partition"),
+                # a chunked run (defs/automation.py) carries a partition range, not a key
+                "partition": record.dagster_run.tags.get("dagster/partition") or "{}..{}".format(
+                    record.dagster_run.tags.get("dagster/asset_partition_range_start"),
+                    record.dagster_run.tags.get("dagster/asset_partition_range_end")),
                 "status": record.dagster_run.status.value,
                 "launch_s": stats.start_time - stats.launch_time,
                 "wall_s": stats.end_time - stats.start_time,
@@ -73,8 +76,7 @@ def main() -> int:
     env = {"DALEK_ARCHIVE": str(archive), "DALEK_WAREHOUSE": str(warehouse)}
     t0 = time.monotonic()
     with dagster_dev(project, env) as dev:
-        dev.launch_backfill(keys, ASSETS)
-        runs = dev.wait_for_runs(len(keys))
+        runs = dev.wait_for_backfill(dev.launch_backfill(keys, ASSETS))
     backfill_s = time.monotonic() - t0
     rows = run_stats(project)
     print(f"UI backfill of {len(keys)} demo camera-days, all camera-day assets "

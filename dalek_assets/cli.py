@@ -282,6 +282,13 @@ def build_parser() -> argparse.ArgumentParser:
     limits_cli.add_arguments(p)
     p.set_defaults(func=limits_cli.run)
 
+    from dalek_assets import backfill
+
+    p = sub.add_parser("backfill", help="backfill day / camera-day partitions as the UI does "
+                                        "(GraphQL, or --in-process); --resume ID")
+    backfill.add_arguments(p)
+    p.set_defaults(func=backfill.run)
+
     p = sub.add_parser("report", help="write a report's figures and tables")
     rp = p.add_subparsers(dest="report", required=True)
     q = rp.add_parser("adsb", help="acceptance and efficiency of ADS-B aircraft (PNG + CSV)")

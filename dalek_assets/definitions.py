@@ -47,6 +47,7 @@ from dalek_assets.defs.schedules import (
     weekly_refit_job,
     weekly_refit_schedule,
 )
+from dalek_assets.defs.sensors import archive_sensor
 from dalek_assets.defs.tracking_assets import tracks, trajectories
 from dalek_assets.defs.versions import asset_code_versions
 
@@ -74,6 +75,7 @@ def build_definitions(resources: Mapping[str, object] | None = None) -> dg.Defin
               *ADSB_LIVE_JOBS],
         schedules=[daily_site_day_schedule, daily_camera_day_schedule, weekly_refit_schedule,
                    daily_census_schedule, daily_census_models_schedule, *ADSB_LIVE_SCHEDULES],
+        sensors=[archive_sensor],
         resources=resources,
         executor=dg.in_process_executor,
     )

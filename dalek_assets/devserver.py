@@ -36,6 +36,11 @@ class DagsterDev:
     def __init__(self, port: int):
         self.port = port
 
+    @property
+    def url(self) -> str:
+        """The webserver's address (``dalek backfill --url``)."""
+        return f"http://127.0.0.1:{self.port}"
+
     def graphql(self, query: str) -> dict:
         req = urllib.request.Request(
             f"http://127.0.0.1:{self.port}/graphql", data=json.dumps({"query": query}).encode(),
@@ -67,6 +72,20 @@ class DagsterDev:
         if launched["__typename"] != "LaunchBackfillSuccess":
             raise RuntimeError(f"backfill not launched: {launched}")
         return launched["backfillId"]
+
+    def wait_for_backfill(self, backfill_id: str) -> list[dict]:
+        """Wait until the backfill has ended (the daemon launched every run it needs: chunked
+        runs and one-partition runs alike) and its runs have ended; their ids and statuses."""
+        deadline = time.monotonic() + HANG_S
+        while True:
+            status = self.graphql(
+                f'{{ partitionBackfillOrError(backfillId: "{backfill_id}") '
+                '{ ... on PartitionBackfill { status } } }')["partitionBackfillOrError"]["status"]
+            if status not in ("REQUESTED", "CANCELING", "FAILING"):
+                return self.wait_for_runs(1)
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"backfill {backfill_id} did not end: {status}")
+            time.sleep(2)
 
     def wait_for_runs(self, count: int) -> list[dict]:
         """Wait until ``count`` runs exist and all have ended; their ids and statuses."""

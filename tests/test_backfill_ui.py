@@ -26,10 +26,11 @@ def test_ui_backfill_of_four_camera_days(tmp_path):
     with dagster_dev(project, env) as dev:
         info = dev.graphql("{ instance { runQueueConfig { maxConcurrentRuns } } }")
         assert info["instance"]["runQueueConfig"]["maxConcurrentRuns"] == 2
-        dev.launch_backfill([f"{c}|{DAY}" for c in (1, 2, 3, 4)],
-                            ["video_segments", "recording_efficiency"])
-        runs = dev.wait_for_runs(4)
-        assert [r["status"] for r in runs] == ["SUCCESS"] * 4
+        backfill = dev.launch_backfill([f"{c}|{DAY}" for c in (1, 2, 3, 4)],
+                                       ["video_segments", "recording_efficiency"])
+        runs = dev.wait_for_backfill(backfill)
+        # cheap assets backfill in chunks (defs/automation.py): the four camera-days, one run
+        assert [r["status"] for r in runs] == ["SUCCESS"]
         # The checks ran in the runs and are visible per asset (the UI's Checks tab).
         checks = dev.graphql('{ assetNodes(assetKeys: [{path: ["video_segments"]}]) '
                              '{ assetChecksOrError { ... on AssetChecks { checks { name '

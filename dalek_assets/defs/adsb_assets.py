@@ -32,6 +32,7 @@ from dalek_assets.adsb.sources import OpenSkyFiles, site_bbox
 from dalek_assets.adsb.states import clean_states
 from dalek_assets.calibration.camera import site_cameras
 from dalek_assets.calibration.registry import CalibrationRegistry
+from dalek_assets.defs.automation import CHUNKED, FOLLOW_UPSTREAM, PER_CAMERA_DAY, TRANSIENT_IO
 from dalek_assets.defs.checks import RunChecks, partition_check_specs
 from dalek_assets.defs.metadata import PartitionWrites, input_versions, lineage
 from dalek_assets.defs.partitions import camera_day_partitions, day_partitions, split_camera_day
@@ -138,6 +139,9 @@ def _weather_files(folder, day: date) -> dict[str, int]:
     ],
     check_specs=partition_check_specs("adsb_states", "adsb_rejected"),
     partitions_def=day_partitions,
+    backfill_policy=CHUNKED,
+    # the hourly files on shared storage, which the live recorder may be writing
+    retry_policy=TRANSIENT_IO,
 )
 def adsb_states(context: dg.AssetExecutionContext, site: SiteResource, archive: ArchiveResource,
                 warehouse: WarehouseResource, adsb: AdsbResource):
@@ -192,9 +196,10 @@ def adsb_states(context: dg.AssetExecutionContext, site: SiteResource, archive: 
     group_name="weather",
     kinds={"parquet"},
     check_specs=partition_check_specs("weather_hourly"),
-    # Open-Meteo answers 429/5xx under load: the client retries a few times itself, the run
-    # retries later with back-off; one failed day never takes the other days down.
-    retry_policy=dg.RetryPolicy(max_retries=3, delay=30, backoff=dg.Backoff.EXPONENTIAL),
+    # Open-Meteo answers 429/5xx under load: the client retries a few times itself, the step
+    # retries later with back-off (the client's cache keeps the days already fetched).
+    retry_policy=TRANSIENT_IO,
+    backfill_policy=CHUNKED,
 )
 def weather_hourly(context: dg.AssetExecutionContext, site: SiteResource,
                    archive: ArchiveResource, warehouse: WarehouseResource,
@@ -235,6 +240,8 @@ def weather_hourly(context: dg.AssetExecutionContext, site: SiteResource,
     group_name="adsb",
     kinds={"parquet"},
     check_specs=partition_check_specs("adsb_projections"),
+    backfill_policy=PER_CAMERA_DAY,
+    automation_condition=FOLLOW_UPSTREAM,
 )
 def adsb_projections(context: dg.AssetExecutionContext, site: SiteResource,
                      warehouse: WarehouseResource):
@@ -296,6 +303,8 @@ def adsb_projections(context: dg.AssetExecutionContext, site: SiteResource,
     group_name="adsb",
     kinds={"parquet"},
     check_specs=partition_check_specs("adsb_matches"),
+    backfill_policy=PER_CAMERA_DAY,
+    automation_condition=FOLLOW_UPSTREAM,
 )
 def adsb_matches(context: dg.AssetExecutionContext, site: SiteResource,
                  warehouse: WarehouseResource, adsb: AdsbResource):

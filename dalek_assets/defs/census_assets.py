@@ -30,6 +30,7 @@ from dalek_assets.census.density_plots import histogram_png
 from dalek_assets.census.limits import compute_limits
 from dalek_assets.census.threshold import band_counts, band_labels, census_threshold
 from dalek_assets.defs.adsb_assets import _inputs_digest
+from dalek_assets.defs.automation import SINGLE_RUN
 from dalek_assets.defs.checks import RunChecks, partition_check_specs
 from dalek_assets.defs.metadata import PartitionWrites, lineage
 from dalek_assets.defs.partitions import camera_month_partitions, days_of, split_camera_month
@@ -66,6 +67,7 @@ def _month_days(wh, camera: int, month: date) -> list[date]:
     group_name="census",
     kinds={"parquet"},
     check_specs=partition_check_specs("trajectory_census"),
+    backfill_policy=SINGLE_RUN,
 )
 def trajectory_census(context: dg.AssetExecutionContext, warehouse: WarehouseResource,
                       census: CensusResource):

@@ -4,6 +4,7 @@ per-segment summary (frames read, FFC frames, decode errors, the model and its s
 import dagster as dg
 
 from dalek_assets.calibration.camera import site_cameras
+from dalek_assets.defs.automation import DETECTOR_POOL, FOLLOW_UPSTREAM, PER_CAMERA_DAY
 from dalek_assets.defs.checks import RunChecks, partition_check_specs
 from dalek_assets.defs.ingest_assets import video_segments
 from dalek_assets.defs.metadata import PartitionWrites, input_versions, lineage
@@ -26,15 +27,19 @@ __all__ = ["DetectorResource", "detections"]
 @dg.multi_asset(
     specs=[
         dg.AssetSpec("detections", deps=[video_segments], kinds={"parquet", "onnx"},
+                     automation_condition=FOLLOW_UPSTREAM,
                      description="One row per detection: frame, time, box, score, class, "
                                  "treeline-masked and FFC flags."),
         dg.AssetSpec("detection_segments", deps=[video_segments], kinds={"parquet"},
+                     automation_condition=FOLLOW_UPSTREAM,
                      description="Per segment: frames read, FFC frames, decode errors, the "
                                  "model file and its sha256."),
     ],
     check_specs=partition_check_specs("detections", "detection_segments"),
     partitions_def=camera_day_partitions,
     group_name="reconstruction",
+    backfill_policy=PER_CAMERA_DAY,
+    pool=DETECTOR_POOL,
 )
 def detections(context: dg.AssetExecutionContext, site: SiteResource, archive: ArchiveResource,
                warehouse: WarehouseResource, detector: DetectorResource):

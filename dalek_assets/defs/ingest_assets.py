@@ -2,6 +2,7 @@
 
 import dagster as dg
 
+from dalek_assets.defs.automation import CHUNKED, FOLLOW_UPSTREAM
 from dalek_assets.defs.checks import RunChecks, partition_check_specs
 from dalek_assets.defs.metadata import PartitionWrites, input_versions, lineage
 from dalek_assets.defs.partitions import camera_day_partitions, split_camera_day
@@ -20,6 +21,7 @@ from dalek_assets.warehouse.validation import (
     group_name="ingest",
     kinds={"parquet", "duckdb"},
     check_specs=partition_check_specs("video_segments"),
+    backfill_policy=CHUNKED,
 )
 def video_segments(
     context: dg.AssetExecutionContext,
@@ -70,6 +72,8 @@ def video_segments(
     group_name="ingest",
     kinds={"parquet", "duckdb"},
     check_specs=partition_check_specs("recording_efficiency"),
+    backfill_policy=CHUNKED,
+    automation_condition=FOLLOW_UPSTREAM,
 )
 def recording_efficiency(
     context: dg.AssetExecutionContext, site: SiteResource, archive: ArchiveResource,

@@ -4,6 +4,7 @@ reconstructed trajectory."""
 import dagster as dg
 
 from dalek_assets.calibration.registry import CalibrationRegistry
+from dalek_assets.defs.automation import FOLLOW_UPSTREAM, PER_CAMERA_DAY
 from dalek_assets.defs.checks import RunChecks, partition_check_specs
 from dalek_assets.defs.metadata import PartitionWrites, input_versions, lineage
 from dalek_assets.defs.partitions import camera_day_partitions, split_camera_day
@@ -22,6 +23,8 @@ __all__ = ["TrackerResource", "tracks", "trajectories"]
     group_name="reconstruction",
     kinds={"parquet"},
     check_specs=partition_check_specs("tracks"),
+    backfill_policy=PER_CAMERA_DAY,
+    automation_condition=FOLLOW_UPSTREAM,
 )
 def tracks(context: dg.AssetExecutionContext, site: SiteResource, warehouse: WarehouseResource,
            tracker: TrackerResource):
@@ -56,6 +59,8 @@ def tracks(context: dg.AssetExecutionContext, site: SiteResource, warehouse: War
     group_name="reconstruction",
     kinds={"parquet"},
     check_specs=partition_check_specs("trajectories"),
+    backfill_policy=PER_CAMERA_DAY,
+    automation_condition=FOLLOW_UPSTREAM,
 )
 def trajectories(context: dg.AssetExecutionContext, site: SiteResource,
                  warehouse: WarehouseResource):
