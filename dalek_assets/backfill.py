@@ -28,7 +28,6 @@ a day never materialized. ``--assets camera-day`` is the job's selection.
 
 from __future__ import annotations
 
-import contextlib
 import json
 import os
 import sys
@@ -37,10 +36,9 @@ import urllib.error
 import urllib.request
 import uuid
 import warnings
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field, fields
 from datetime import date, timedelta
-from pathlib import Path
 from typing import TextIO
 
 DEFAULT_URL = "http://127.0.0.1:3000"
@@ -57,9 +55,6 @@ TERMINAL = {"COMPLETED", "COMPLETED_SUCCESS", "COMPLETED_FAILED", "FAILED", "CAN
 QUIET = {"loggers": {"console": {"config": {"log_level": "ERROR"}}}}
 #: The path settings the resources read; made absolute before the in-process instance is opened
 #: in the repository root (dagster.yaml's paths are relative to it).
-PATH_ENV_VARS = ("DALEK_ARCHIVE", "DALEK_WAREHOUSE", "DALEK_SITE", "DALEK_DETECTOR_MODEL")
-
-
 class BackfillError(RuntimeError):
     """Something the user must fix (a bad argument, no server, an unknown id): exit status 2."""
 
@@ -390,26 +385,6 @@ def follow(client: GraphQL, backfill_id: str, bar: ProgressBar) -> tuple[str, di
 
 
 # ----------------------------------------------------------------------------- in process
-@contextlib.contextmanager
-def project_instance() -> Iterator:
-    """``$DAGSTER_HOME``'s instance if set, else the repository's (``dagster dev``'s), as in
-    ``dalek demo``; the resources' path settings are made absolute first (chdir below)."""
-    import dagster as dg
-
-    from dalek_assets.paths import project_root
-
-    for name in PATH_ENV_VARS:
-        if os.environ.get(name):
-            os.environ[name] = str(Path(os.environ[name]).resolve())
-    if os.environ.get("DAGSTER_HOME"):
-        with dg.DagsterInstance.get() as instance:
-            yield instance
-        return
-    root = project_root()
-    with contextlib.chdir(root), dg.DagsterInstance.from_config(str(root)) as instance:
-        yield instance
-
-
 def done_assets(instance, run_id: str) -> set[str]:
     """Assets a run materialized, less those whose blocking (ERROR) check failed in it."""
     import dagster as dg
@@ -573,6 +548,8 @@ def _graphql(args) -> int:
 def _in_process(args) -> int:
     if args.no_wait:
         raise BackfillError("--no-wait needs a server: an in-process backfill runs here")
+    from dalek_assets.instance import project_instance
+
     with project_instance() as instance:
         if args.resume:
             backfill_id = args.resume

@@ -7,7 +7,6 @@ into the default warehouse, so ``dalek sql`` can query them at once.
 
 from __future__ import annotations
 
-import contextlib
 import os
 import shlex
 import sys
@@ -29,6 +28,7 @@ from dalek_assets.defs.partitions import (
     day_partitions,
 )
 from dalek_assets.defs.resources import ArchiveResource, WarehouseResource, default_resources
+from dalek_assets.instance import project_instance
 from dalek_assets.paths import default_warehouse, project_root
 from dalek_assets.synthetic.archive import simulate_archive
 from dalek_assets.textfmt import format_table
@@ -36,19 +36,6 @@ from dalek_assets.warehouse.store import Warehouse
 
 # Bad files are reported in the tables printed below; keep Dagster's console to errors.
 QUIET = {"loggers": {"console": {"config": {"log_level": "ERROR"}}}}
-
-
-@contextlib.contextmanager
-def project_instance() -> Iterator[dg.DagsterInstance]:
-    """``$DAGSTER_HOME``'s instance if set, else the repository's (what ``dagster dev`` uses)."""
-    if os.environ.get("DAGSTER_HOME"):
-        with dg.DagsterInstance.get() as instance:
-            yield instance
-        return
-    root = project_root()
-    # dagster.yaml's storage paths are relative to the repository root, as for `dagster dev`.
-    with contextlib.chdir(root), dg.DagsterInstance.from_config(str(root)) as instance:
-        yield instance
 
 
 def _command(name: str, base: Path | None = None) -> str:

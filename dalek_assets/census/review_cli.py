@@ -42,7 +42,7 @@ def _record(res) -> None:
     ``$DAGSTER_HOME``'s), so the UI shows ``outlier_limit`` as stale after new labels."""
     import dagster as dg
 
-    from dalek_assets.demo import project_instance
+    from dalek_assets.instance import project_instance
 
     with project_instance() as instance:
         instance.report_runless_asset_event(dg.AssetMaterialization(
