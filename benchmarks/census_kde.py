@@ -32,6 +32,15 @@ from dalek_assets.census.smoothing import smooth_path
 from dalek_assets.census.threshold import band_counts, census_threshold
 
 
+def _track(shape: str, m: int, v: float):
+    """A noiseless straight line or semicircle of ``m`` points at ``v`` px/frame."""
+    t = np.arange(m, dtype=float)
+    if shape == "straight":
+        return t, v * t * 0.8, v * t * 0.6
+    r = v * (m - 1) / np.pi
+    return t, r * np.cos(np.pi * t / (m - 1)), r * np.sin(np.pi * t / (m - 1))
+
+
 def synthetic_sinuosities(n: int, seed: int = 0) -> np.ndarray:
     """Sinuosity ≥ 1: log s from a three-part mixture (straight / curvilinear / cloud-like)."""
     rng = np.random.default_rng(seed)
@@ -76,12 +85,7 @@ def smoothing_bias(seed: int = 2, n_tracks: int = 100, sigma: float = 1.0) -> pd
     for shape in ("straight", "semicircle"):
         for m in (10, 30, 100):
             for v in (0.5, 2.0, 10.0):
-                t = np.arange(m, dtype=float)
-                if shape == "straight":
-                    x0, y0 = v * t * 0.8, v * t * 0.6
-                else:
-                    r = v * (m - 1) / np.pi
-                    x0, y0 = r * np.cos(np.pi * t / (m - 1)), r * np.sin(np.pi * t / (m - 1))
+                t, x0, y0 = _track(shape, m, v)
                 raw, smooth = [], []
                 for _ in range(n_tracks):
                     x, y = x0 + rng.normal(0, sigma, m), y0 + rng.normal(0, sigma, m)
@@ -112,12 +116,7 @@ def gcv_comparison(seed: int = 3, n_tracks: int = 50) -> None:
 
     rng = np.random.default_rng(seed)
     for shape, m, v in (("straight", 30, 2.0), ("semicircle", 100, 2.0)):
-        t = np.arange(m, dtype=float)
-        if shape == "straight":
-            x0, y0 = v * t * 0.8, v * t * 0.6
-        else:
-            r = v * (m - 1) / np.pi
-            x0, y0 = r * np.cos(np.pi * t / (m - 1)), r * np.sin(np.pi * t / (m - 1))
+        t, x0, y0 = _track(shape, m, v)
         ours, gcv, t_ours, t_gcv = [], [], 0.0, 0.0
         for _ in range(n_tracks):
             x, y = x0 + rng.normal(0, 1, m), y0 + rng.normal(0, 1, m)

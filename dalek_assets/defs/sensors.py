@@ -53,7 +53,6 @@ import hashlib
 import json
 import os
 import re
-import string
 import time
 import zlib
 from collections.abc import Callable, Iterable
@@ -72,7 +71,7 @@ from dalek_assets.defs.partitions import (
 )
 from dalek_assets.defs.resources import ArchiveResource, SiteResource, WarehouseResource
 from dalek_assets.defs.schedules import camera_day_job
-from dalek_assets.ingest.archive import _compile, _spec_regex, parse_segment_name
+from dalek_assets.ingest.archive import _compile, parse_segment_name, translate
 from dalek_assets.warehouse.store import Warehouse
 
 DEFAULT_SETTLE_SECONDS = 120
@@ -134,24 +133,8 @@ def _levels(pattern: str) -> list[_Level]:
     _compile(pattern)  # validate the pattern as the ingest does
     levels = []
     for part in PurePosixPath(pattern).parts[:-1]:
-        out, seen, day_spec, has_start = [], set(), None, False
-        for literal, name, spec, _ in string.Formatter().parse(part):
-            out.append(re.escape(literal))
-            if name is None:
-                continue
-            if name in seen:
-                out.append(f"(?P={name})")
-                continue
-            seen.add(name)
-            if name == "camera":
-                out.append(r"(?P<camera>\d+)")
-            elif name == "day":
-                day_spec = spec or "%Y-%m-%d"
-                out.append(f"(?P<day>{_spec_regex(day_spec, '{day}')})")
-            else:
-                has_start = True
-                out.append(f"(?:{_spec_regex(spec, '{start}')})")
-        levels.append(_Level(part, re.compile("".join(out)), day_spec, has_start))
+        regex, seen, day_spec, _ = translate(part, pattern)
+        levels.append(_Level(part, re.compile(regex), day_spec, "start" in seen))
     return levels
 
 

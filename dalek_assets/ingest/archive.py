@@ -88,14 +88,15 @@ class _Compiled:
     depth: int  # number of path components the pattern spans
 
 
-@lru_cache(maxsize=32)
-def _compile(pattern: str) -> _Compiled:
-    """Turn a str.format archive pattern into a full-match regular expression."""
+def translate(text: str, pattern: str) -> tuple[str, set[str], str | None, str | None]:
+    """``text`` (the whole archive ``pattern`` or one of its path components) as a regular
+    expression: (regex, fields seen, day spec, start spec). Unknown fields and a {start} spec
+    without the full date and time are errors naming ``pattern``."""
     parts: list[str] = []
     seen: set[str] = set()
     day_spec: str | None = None
     start_spec: str | None = None
-    for literal, field, spec, conversion in string.Formatter().parse(pattern):
+    for literal, field, spec, conversion in string.Formatter().parse(text):
         parts.append(re.escape(literal))
         if field is None:
             continue
@@ -127,10 +128,17 @@ def _compile(pattern: str) -> _Compiled:
                 )
             start_spec = spec
             parts.append(f"(?P<start>{_spec_regex(spec, '{start}')})")
+    return "".join(parts), seen, day_spec, start_spec
+
+
+@lru_cache(maxsize=32)
+def _compile(pattern: str) -> _Compiled:
+    """Turn a str.format archive pattern into a full-match regular expression."""
+    regex, seen, day_spec, start_spec = translate(pattern, pattern)
     if "camera" not in seen or start_spec is None:
         raise ValueError(f"archive pattern {pattern!r} must contain {{camera}} and {{start:...}}")
     depth = len(PurePosixPath(pattern).parts)
-    return _Compiled(re.compile("".join(parts)), day_spec, start_spec, depth)
+    return _Compiled(re.compile(regex), day_spec, start_spec, depth)
 
 
 def segment_path(
