@@ -23,6 +23,15 @@ compute_logs:
 run_coordinator:
   module: dagster._core.run_coordinator
   class: QueuedRunCoordinator
+  # The daemon looks for a free run slot every second, not every 5 s (Dagster's default): a
+  # finished run's slot otherwise stays idle for 2.5 s on average before the next queued run is
+  # launched, which at ~1,900 runs of a five-month backfill is over an hour of idle slots. Each
+  # pass is one query of the run storage. Two threads launch two dequeued runs at once (a launch
+  # is ~1 s: the code server starts a run worker process), so they do not start one by one.
+  config:
+    dequeue_interval_seconds: 1
+    dequeue_use_threads: true
+    dequeue_num_workers: 2
 
 concurrency:
   runs:

@@ -3,9 +3,10 @@
 :func:`build_definitions` derives every asset's code version from its code and configuration
 (:mod:`dalek_assets.defs.versions`), so the UI marks partitions built by other code, another
 detector model or other SORT parameters as stale. Runs execute in one process
-(``in_process_executor``): a camera-day's steps run one after the other anyway, and a process per
-step cost more than the step on a small camera-day; parallelism comes from the run queue
-(several camera-day runs at once, ``dagster.yaml``).
+(``in_process_executor``) by default; ``DALEK_EXECUTOR`` chooses another, Dask included
+(:mod:`dalek_assets.executors`): a camera-day's steps run one after the other anyway, and a
+process per step cost more than the step on a small camera-day; parallelism comes from the run
+queue (several camera-day runs at once, ``dagster.yaml``).
 """
 
 from __future__ import annotations
@@ -50,6 +51,7 @@ from dalek_assets.defs.schedules import (
 from dalek_assets.defs.sensors import archive_sensor
 from dalek_assets.defs.tracking_assets import tracks, trajectories
 from dalek_assets.defs.versions import asset_code_versions
+from dalek_assets.executors import executor_from_env
 
 ASSETS = (video_segments, recording_efficiency, detections, tracks, trajectories,
           adsb_states, weather_hourly, adsb_projections, adsb_matches, acceptance_efficiency,
@@ -77,7 +79,7 @@ def build_definitions(resources: Mapping[str, object] | None = None) -> dg.Defin
                    daily_census_schedule, daily_census_models_schedule, *ADSB_LIVE_SCHEDULES],
         sensors=[archive_sensor],
         resources=resources,
-        executor=dg.in_process_executor,
+        executor=executor_from_env(),
     )
 
 

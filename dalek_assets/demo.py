@@ -90,7 +90,9 @@ def run_demo(seed: int, archive: Path, warehouse: Path) -> int:
     from dalek_assets.definitions import build_definitions
 
     t0 = time.monotonic()
-    archive, warehouse = archive.resolve(), warehouse.resolve()
+    archive = archive.resolve()
+    remote = not Warehouse(warehouse).is_local  # an s3:// warehouse: no folder to resolve
+    warehouse = Warehouse(warehouse).root if remote else warehouse.resolve()
     manifest = simulate_archive(archive, "demo", seed=seed, overwrite=True)
     print(manifest.summary())
     print(f"simulated in {time.monotonic() - t0:.1f} s\n")
@@ -148,15 +150,17 @@ def run_demo(seed: int, archive: Path, warehouse: Path) -> int:
           "whole schedule windows. Aircraft are counted once per day (icao24, day).\n")
     from dalek_assets.census.review import export_review
 
-    review_dir = warehouse.parent / "review"
+    review_dir = (archive if remote else warehouse).parent / "review"
     exported = export_review(wh, review_dir)
     print(f"review queue: {exported.rows} flagged trajectories ({exported.prefilled} pre-filled "
           f"as airplanes from ADS-B matches) -> {exported.csv_path} and "
           f"{len(exported.images)} daily summary images in {review_dir}\n")
-    print(f"archive:   {archive}\nwarehouse: {warehouse} (DuckDB catalogue {wh.db_path.name})")
+    catalogue = "views per query, no catalogue file" if remote else \
+        f"DuckDB catalogue {wh.db_path.name}"
+    print(f"archive:   {archive}\nwarehouse: {warehouse} ({catalogue})")
     print(f"done in {time.monotonic() - t0:.1f} s\n")
     dalek, dagster = _command("dalek"), _command("dagster", project_root())
-    where = "" if warehouse == default_warehouse().resolve() \
+    where = "" if not remote and warehouse == default_warehouse().resolve() \
         else f" --warehouse {shlex.quote(str(warehouse))}"
     print("Next (copy as printed; or `source .venv/bin/activate` first to use the bare names):")
     print(f"  {dalek} sql \"select * from video_segments where status <> 'ok'\"{where}")
@@ -165,7 +169,8 @@ def run_demo(seed: int, archive: Path, warehouse: Path) -> int:
           f"{where}   # after filling in categories")
     print(f"  {dalek} limits{where}   # the outlier limit; `{dalek} limits --paper` for the "
           "paper's")
-    print(f"  any DuckDB client, read-only: {wh.db_path}")
+    if not remote:
+        print(f"  any DuckDB client, read-only: {wh.db_path}")
     print(f"  cd {shlex.quote(str(project_root()))} && {dagster} dev    # then open "
           "http://localhost:3000 and backfill from Assets > Materialize")
     return 0

@@ -102,20 +102,24 @@ class DagsterDev:
 
 
 @contextlib.contextmanager
-def dagster_dev(project: Path, env: Mapping[str, str]) -> Iterator[DagsterDev]:
-    """``dagster dev -m dalek_assets.definitions`` in folder ``project`` (its dagster.yaml)."""
+def dagster_dev(project: Path, env: Mapping[str, str], module: str = "dalek_assets.definitions",
+                log: Path | None = None, wait: bool = True) -> Iterator[DagsterDev]:
+    """``dagster dev -m MODULE`` in folder ``project`` (its dagster.yaml); ``module`` another code
+    location (a test's), ``log`` a file for the server's and daemon's output (else discarded).
+    ``wait=False`` yields at once: do other work while it starts, then ``dev.wait_until_up()``."""
     port = free_port()
     full_env = {k: v for k, v in os.environ.items() if k != "DAGSTER_HOME"}
     full_env.update(env)
+    out = open(log, "ab") if log else subprocess.DEVNULL  # noqa: SIM115 (closed below)
     server = subprocess.Popen(
-        [str(Path(sys.executable).parent / "dagster"), "dev", "-m", "dalek_assets.definitions",
-         "-p", str(port)],
-        cwd=project, env=full_env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        [str(Path(sys.executable).parent / "dagster"), "dev", "-m", module, "-p", str(port)],
+        cwd=project, env=full_env, stdout=out, stderr=subprocess.STDOUT if log else out,
         start_new_session=True,
     )
     try:
         dev = DagsterDev(port)
-        dev.wait_until_up()
+        if wait:
+            dev.wait_until_up()
         yield dev
     finally:
         os.killpg(server.pid, signal.SIGTERM)
@@ -123,3 +127,5 @@ def dagster_dev(project: Path, env: Mapping[str, str]) -> Iterator[DagsterDev]:
             server.wait(timeout=60)
         except subprocess.TimeoutExpired:
             os.killpg(server.pid, signal.SIGKILL)
+        if log:
+            out.close()

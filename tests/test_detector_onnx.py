@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import re
 
+import dagster as dg
 import numpy as np
 import onnx
 import pytest
@@ -545,3 +546,18 @@ def test_detect_main_over_an_archive_folder(tmp_path):
     # 200 frames x the model's 3 boxes, less the FFC-square one and any on camera 5's treeline.
     n = len(read_mot(out[0], kind="det"))
     assert 0 < n <= 3 * 200
+
+
+def test_execution_providers_default_to_the_cpu_and_refuse_what_is_missing():
+    """A GPU worker is configuration (DALEK_DETECTOR_PROVIDERS); a provider this onnxruntime
+    lacks is an error, never onnxruntime's silent fall-back to the CPU."""
+    from dalek_assets.defs.resources import DetectorResource
+    from dalek_assets.reconstruction.detector import execution_providers
+
+    assert execution_providers(None) == execution_providers([""]) == ["CPUExecutionProvider"]
+    det = OnnxDetector(constant_model(V5_ROWS), providers=["CPUExecutionProvider"])
+    assert det.providers == ["CPUExecutionProvider"]
+    with pytest.raises(ValueError, match="no NoSuchExecutionProvider.*onnxruntime-gpu"):
+        execution_providers(["NoSuchExecutionProvider", "CPUExecutionProvider"])
+    with pytest.raises(dg.Failure, match="DALEK_DETECTOR_PROVIDERS"):
+        DetectorResource(providers="NoSuchExecutionProvider").load()

@@ -46,7 +46,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pandas as pd
-from scipy.stats import beta
 
 __all__ = ["DEFAULT_BINS", "SETS", "VARIABLES", "AcceptanceResult", "acceptance_efficiency",
            "bin_index", "combine", "ratio_columns"]
@@ -126,6 +125,8 @@ def ratio_columns(prefix: str, k, n, cl: float = 0.6827) -> dict[str, np.ndarray
         pois = np.where((k > 0) & (n > 0), r * np.sqrt(1.0 / k + 1.0 / n), np.nan)
         binom = np.where(n > 0, np.sqrt(r * (1.0 - r) / n), np.nan)
     a = (1.0 - cl) / 2.0
+    from scipy.stats import beta  # lazily: ~1 s of every run worker's start
+
     lo = np.where(k > 0, beta.ppf(a, np.maximum(k, 1e-300), n - k + 1), 0.0)
     hi = np.where(k < n, beta.ppf(1.0 - a, k + 1, np.maximum(n - k, 1e-300)), 1.0)
     bad = ~(n > 0)

@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import numpy as np
 import pandas as pd
-from scipy.optimize import linear_sum_assignment
 
 __all__ = [
     "FRAME_COLUMNS",
@@ -325,6 +324,7 @@ def _assign(fr: np.ndarray, det: np.ndarray, frame_key: np.ndarray, cost: np.nda
             m[ri, ci] = cost[grp]
             cell = np.full((rows.size, cols.size), -1)
             cell[ri, ci] = grp
+            from scipy.optimize import linear_sum_assignment  # lazily (start-up cost)
             r, c = linear_sum_assignment(m)
             chosen = cell[r, c]
             keep.extend(int(g) for g in chosen[chosen >= 0])

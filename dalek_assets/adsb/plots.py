@@ -15,13 +15,9 @@ from __future__ import annotations
 import io
 from pathlib import Path
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from .acceptance import SETS, AcceptanceResult  # noqa: E402
+from .acceptance import SETS, AcceptanceResult
 
 __all__ = ["FIGURES", "figures", "write_report"]
 
@@ -37,10 +33,21 @@ _SET_LABELS = {"in_range": "in range (1)", "viewable": "viewable (1-3)",
                "recorded": "recorded (1-4)", "detected": "detected (1-5)"}
 
 
+def _pyplot():
+    """matplotlib.pyplot on the Agg backend, imported on first use: it costs ~0.5 s, which the
+    code location would otherwise pay in every run worker, also in runs that draw nothing."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
 def _png(fig) -> bytes:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
-    plt.close(fig)
+    _pyplot().close(fig)
     return buf.getvalue()
 
 
@@ -73,7 +80,7 @@ def _ratio(ax, b, name: str, label: str, color: str, offset: float = 0.0):
 
 
 def fig_eff(result: AcceptanceResult) -> bytes:
-    fig = plt.figure(figsize=(12, 9))
+    fig = _pyplot().figure(figsize=(12, 9))
     gs = fig.add_gridspec(3, 2, width_ratios=[2, 1.2])
     b = _rows(result, "slant_range_km")
     ax = fig.add_subplot(gs[0, 0])
@@ -105,7 +112,7 @@ def fig_eff(result: AcceptanceResult) -> bytes:
 
 
 def _panels(result: AcceptanceResult, variables, title: str) -> bytes:
-    fig, axes = plt.subplots(1, len(variables), figsize=(4.5 * len(variables), 3.8),
+    fig, axes = _pyplot().subplots(1, len(variables), figsize=(4.5 * len(variables), 3.8),
                              squeeze=False)
     for ax, var in zip(axes[0], variables, strict=True):
         b = _rows(result, var)
@@ -130,7 +137,7 @@ def fig_mosaic(result: AcceptanceResult) -> bytes:
     cams = sorted(m["camera"].unique()) if len(m) else []
     ncol = 4
     nrow = max(1, -(-len(cams) // ncol))
-    fig, axes = plt.subplots(nrow, ncol, figsize=(4 * ncol, 3.4 * nrow), squeeze=False)
+    fig, axes = _pyplot().subplots(nrow, ncol, figsize=(4 * ncol, 3.4 * nrow), squeeze=False)
     im = None
     for ax in axes.ravel():
         ax.axis("off")
@@ -180,7 +187,7 @@ def write_report(result: AcceptanceResult, out_dir) -> list[Path]:
 
 def fig_size_distribution(dist) -> bytes:
     """fig:adsb_size, middle and right: real length vs local hour, vs apparent size."""
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+    fig, axes = _pyplot().subplots(1, 2, figsize=(10, 3.8))
     for ax, (name, xlabel) in zip(axes, (("hour_length", "local hour of day"),
                                          ("apparent_length", "apparent size (px)")),
                                   strict=True):

@@ -56,7 +56,6 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from scipy.optimize import minimize
 
 from .camera import CameraModel
 from .rotation import orientation_from_rotation
@@ -390,6 +389,7 @@ def refine_rotation(world_dirs, pixels, model: CameraModel, R0, *, R_ref=None, c
         f, g = obj.value_grad(x * to_rad)
         return f / n, g * to_rad / n
 
+    from scipy.optimize import minimize  # lazily (start-up cost)
     res = minimize(fun, x0, jac=True, method="L-BFGS-B",
                    options={"maxiter": 200, "ftol": 1e-14, "gtol": 1e-7})
     omega = res.x * to_rad

@@ -17,16 +17,23 @@ from __future__ import annotations
 
 import io
 
-import matplotlib
+import numpy as np
+import pandas as pd
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
-
-from .extrinsic import ANGLE_NAMES, camera_frame_angles  # noqa: E402
+from .extrinsic import ANGLE_NAMES, camera_frame_angles
 
 __all__ = ["euler_orientation_figure", "orientation_series"]
+
+
+def _pyplot():
+    """matplotlib.pyplot on the Agg backend, imported on first use: it costs ~0.5 s, which the
+    code location would otherwise pay in every run worker, also in runs that draw nothing."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
 
 
 def _matrix(v) -> np.ndarray | None:
@@ -84,6 +91,7 @@ def euler_orientation_figure(rows: pd.DataFrame, *, threshold_deg: float = 1.0,
     plus ``camera`` and ``week``, the partition's Monday), one camera or several."""
     s = orientation_series(rows, errors)
     cams = list(dict.fromkeys(s["camera"].tolist()))
+    plt = _pyplot()
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     fig, axes = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
     shift = pd.Timedelta(hours=6)

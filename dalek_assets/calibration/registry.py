@@ -25,7 +25,6 @@ exactly the partitions after its ``valid_from`` as changed.
 
 from __future__ import annotations
 
-import fcntl
 import getpass
 import hashlib
 import json
@@ -279,14 +278,10 @@ class CalibrationRegistry:
 
     @contextmanager
     def _lock(self) -> Iterator[None]:
-        folder = self.warehouse.root / TABLE
-        folder.mkdir(parents=True, exist_ok=True)
-        with open(folder / ".lock", "w") as fh:
-            fcntl.flock(fh, fcntl.LOCK_EX)
-            try:
-                yield
-            finally:
-                fcntl.flock(fh, fcntl.LOCK_UN)
+        """``calibrations/.lock``; in object storage it holds on one host only (S3 has no lock),
+        so adopt calibrations from one host there."""
+        with self.warehouse.lock(f"{TABLE}/.lock"):
+            yield
 
     def add(self, cal: Calibration, created_by: str | None = None) -> Calibration:
         """Store ``cal`` as the next version of its camera and kind; returns it numbered."""

@@ -26,12 +26,10 @@ and log-likelihoods against ``scipy.stats.gaussian_kde``.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cache
 
 import numpy as np
 import pandas as pd
-from KDEpy import FFTKDE
-from KDEpy.kernel_funcs import Kernel, gaussian
-from scipy.special import logsumexp
 
 DENSITY_COLUMNS = ["model", "bandwidth", "log_likelihood", "n_train", "n_test", "seed", "best"]
 MODELS = ["KDE (bw = Silverman)", "KDE (bw = Scott)", "KDE (bw = 0.1)", "Gaussian"]
@@ -45,9 +43,14 @@ MAX_GRID = 2**22
 PLOT_POINTS = 1000
 
 
-#: KDEpy's own Gaussian (its normalisation goes with KDEpy's unit-ball volume), given a finite
-#: support so FFTKDE does not cut it at its default "practical support".
-_KERNEL = Kernel(gaussian.function, var=1, support=KERNEL_SUPPORT)
+@cache
+def _kernel():
+    """KDEpy's own Gaussian (its normalisation goes with KDEpy's unit-ball volume), given a finite
+    support so FFTKDE does not cut it at its default "practical support". Built on first use:
+    KDEpy (with scipy.stats) is ~0.5 s of every run worker's start."""
+    from KDEpy.kernel_funcs import Kernel, gaussian
+
+    return Kernel(gaussian.function, var=1, support=KERNEL_SUPPORT)
 
 
 def scott_bandwidth(values: np.ndarray) -> float:
@@ -73,6 +76,7 @@ def _exact_log_density(train_sorted: np.ndarray, h: float, x: np.ndarray) -> np.
         lo = np.searchsorted(train_sorted, xj - near - 10 * h, side="left")
         hi = np.searchsorted(train_sorted, xj + near + 10 * h, side="right")
         z = (train_sorted[lo:hi] - xj) / h
+        from scipy.special import logsumexp  # lazily (start-up cost)
         out[j] = logsumexp(-0.5 * z * z) - np.log(n * h * np.sqrt(2 * np.pi))
     return out
 
@@ -96,7 +100,9 @@ class KdeFit:
         if g > MAX_GRID:
             raise ValueError(f"KDE grid of {g} points (range {hi - lo:.3g}, bw {bandwidth:.3g})")
         grid = np.linspace(lo, hi, max(g, 16))
-        density = FFTKDE(kernel=_KERNEL, bw=bandwidth).fit(train).evaluate(grid)
+        from KDEpy import FFTKDE
+
+        density = FFTKDE(kernel=_kernel(), bw=bandwidth).fit(train).evaluate(grid)
         return cls(bandwidth, grid, np.asarray(density, np.float64), np.sort(train))
 
     def log_pdf(self, x: np.ndarray) -> np.ndarray:

@@ -23,8 +23,6 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-from hepstats.hypotests.parameters import POIarray
-from scipy import optimize
 
 #: hepstats' names of the expected limits -> the shift in sigma of the background-only
 #: Asimov test statistic (UpperLimit.pvalues: "expected_p1" is nsigma = +1, the upper band)
@@ -313,6 +311,7 @@ class ScipyMinimizer:
         bounds = [((p.lower - x) / s if p.lower is not None else None,
                    (p.upper - x) / s if p.upper is not None else None)
                   for p, x, s in zip(free, x0, scale, strict=True)]
+        from scipy import optimize  # lazily (start-up cost)
         res = optimize.minimize(f, np.zeros(len(free)), method="L-BFGS-B", bounds=bounds,
                                 options={"ftol": self.tol, "gtol": 1e-10, "maxiter": 2000})
         polish = optimize.minimize(f, res.x, method="Nelder-Mead", bounds=bounds,
@@ -340,6 +339,7 @@ def _crossing(f, start: float, step: float, alpha: float, hi_limit: float) -> fl
         x = lo + step
         fx = f(x) - alpha
         if fx <= 0:
+            from scipy import optimize  # lazily (start-up cost)
             return float(optimize.brentq(lambda v: f(v) - alpha, lo, x, xtol=1e-6, rtol=1e-12))
         lo = x
     return math.nan
@@ -356,6 +356,8 @@ def upper_limits(ul, alpha: float = 0.05, CLs: bool = True, step: float | None =
     p-value is below ``alpha`` already at the scan's first value (the CLs+b -2 sigma band of a
     Gaussian measurement) is nan.
     """
+    from hepstats.hypotests.parameters import POIarray  # lazily, as in limits.py
+
     calc, poialt, qtilde = ul.calculator, ul.poialt, ul.qtilde
     param = ul.poinull.parameter
     grid = ul.poinull.values

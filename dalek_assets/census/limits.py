@@ -43,14 +43,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, field, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
-from hepstats.hypotests import UpperLimit
-from hepstats.hypotests.calculators import AsymptoticCalculator
-from hepstats.hypotests.parameters import POI, POIarray
 
 from dalek_assets.census import hepstats_adapter as ha
+
+if TYPE_CHECKING:
+    from hepstats.hypotests import UpperLimit
 
 __all__ = [
     "LimitInputs", "LimitResult", "Propagation", "compute_limits", "lowered_threshold",
@@ -166,6 +167,11 @@ def propagate(inp: LimitInputs) -> Propagation:
 
 def _upper_limit_test(p: Propagation, model: str, grid: np.ndarray) -> UpperLimit:
     """hepstats' UpperLimit on N_s for the chosen likelihood (see the module docstring)."""
+    # lazily: hepstats (with scipy.stats and asdf) is ~1 s of every run worker's start
+    from hepstats.hypotests import UpperLimit
+    from hepstats.hypotests.calculators import AsymptoticCalculator
+    from hepstats.hypotests.parameters import POI, POIarray
+
     n_s = ha.Parameter("N_s", p.n_s, step=p.delta_n_s)
     n_b = ha.Parameter("N_b", p.n_b, lower=0.0, step=p.delta_n_b)
     if model == "gaussian":

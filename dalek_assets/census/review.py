@@ -41,7 +41,6 @@ from datetime import UTC, date, datetime
 from pathlib import Path
 
 import pandas as pd
-import pyarrow.parquet as pq
 
 from dalek_assets.ids import BLOCK
 from dalek_assets.warehouse.store import Lineage, Warehouse
@@ -131,10 +130,10 @@ def review_history(wh: Warehouse, trajectory_id: int) -> pd.DataFrame:
 
 def _adsb_callsigns(wh: Warehouse, camera: int, day: date) -> dict[int, str]:
     """track_id -> its most frequent callsign over its matched ADS-B frames."""
-    path = wh.partition_path("adsb_matches", {"camera": camera, "day": day})
-    if not path.exists():
+    part = {"camera": camera, "day": day}
+    if not wh.has_partition("adsb_matches", part):
         return {}
-    m = pq.read_table(path, columns=["track_id", "callsign", "matched"]).to_pandas()
+    m = wh.read_partition("adsb_matches", part, columns=["track_id", "callsign", "matched"])
     m = m[m["matched"].fillna(False).astype(bool) & m["track_id"].notna()]
     out = {}
     for tid, g in m.groupby("track_id"):
@@ -151,7 +150,7 @@ def export_review(wh: Warehouse, out_dir, camera: int | None = None, day: date |
     from dalek_assets.census.review_images import image_names, render_camera_day, short_id
 
     out_dir = Path(out_dir)
-    if not wh.partition_path("flagged_trajectories", {}).exists():
+    if not wh.has_partition("flagged_trajectories", {}):
         raise FileNotFoundError("flagged_trajectories is not in the warehouse: materialize it "
                                 "first (the census, its density and threshold)")
     flagged = wh.read_partition("flagged_trajectories", {})
@@ -201,9 +200,10 @@ def export_review(wh: Warehouse, out_dir, camera: int | None = None, day: date |
 def _known_ids(wh: Warehouse, camera_days) -> set[int]:
     known: set[int] = set()
     for cam, d in camera_days:
-        path = wh.partition_path("trajectories", {"camera": cam, "day": d})
-        if path.exists():
-            known |= set(pq.read_table(path, columns=["track_id"]).column(0).to_pylist())
+        part = {"camera": cam, "day": d}
+        if wh.has_partition("trajectories", part):
+            known |= set(wh.read_arrow("trajectories", part, columns=["track_id"])
+                         .column(0).to_pylist())
     return known
 
 

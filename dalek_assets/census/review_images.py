@@ -44,7 +44,6 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pandas as pd
-import pyarrow.parquet as pq
 
 from dalek_assets.ids import BLOCK
 from dalek_assets.ingest.probe import iter_frames
@@ -109,10 +108,10 @@ class DaySummary:
 
 
 def _partition(wh, table: str, camera: int, day: date, columns=None) -> pd.DataFrame | None:
-    path = wh.partition_path(table, {"camera": camera, "day": day})
-    if not path.exists():
+    part = {"camera": camera, "day": day}
+    if not wh.has_partition(table, part):
         return None
-    return pq.read_table(path, columns=columns).to_pandas()
+    return wh.read_partition(table, part, columns=columns)
 
 
 def background_frames(segments: pd.DataFrame, busy: set[tuple[str, int]],

@@ -32,7 +32,6 @@ from __future__ import annotations
 import warnings
 
 import numpy as np
-from scipy.interpolate import splev, splprep
 
 #: Points a cubic (k = 3) spline needs: m > k.
 MIN_SPLINE_POINTS = 4
@@ -56,6 +55,7 @@ def smooth_path(t: np.ndarray, x: np.ndarray, y: np.ndarray, *, sigma_px: float 
     with warnings.catch_warnings():
         # FITPACK warns (ier 1-3) when s is hard to meet exactly; the spline is still usable.
         warnings.simplefilter("ignore", RuntimeWarning)
+        from scipy.interpolate import splev, splprep  # lazily (start-up cost)
         tck, _ = splprep([x, y], u=t, w=np.full(m, 1.0 / sigma_px), s=2.0 * m, k=3, quiet=1)
     raw_length = float(np.hypot(np.diff(x), np.diff(y)).sum())
     span = t[-1] - t[0]

@@ -15,10 +15,10 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import dagster as dg
-import pyarrow.parquet as pq
 
 from dalek_assets.defs.resources import ArchiveResource, SiteResource, WarehouseResource
 from dalek_assets.ingest.archive import list_segments
+from dalek_assets.ingest.archive_store import ArchiveRoot
 from dalek_assets.warehouse.store import Warehouse
 from dalek_assets.warehouse.validation import schema_problems, stale_partitions
 
@@ -62,7 +62,7 @@ class RunChecks:
         """Check one partition as stored (read once): its schema here, and
         ``problems_of(rows, *args, **kwargs)`` (the ``keys`` and ``ranges`` problems)."""
         self.partitions += 1
-        stored = pq.read_table(wh.partition_path(self.asset, partition))
+        stored = wh.read_arrow(self.asset, partition)
         df = stored.to_pandas()
         found = {"schema": schema_problems(self.asset, stored.schema, df, partition),
                  **problems_of(df, *args, **kwargs)}
@@ -122,17 +122,17 @@ def _inputs_unchanged(asset: str) -> dg.AssetChecksDefinition:
                             "partition catalogued (else: re-materialize the partitions listed).")
 def video_segments_inputs_unchanged(site: SiteResource, archive: ArchiveResource,
                                     warehouse: WarehouseResource) -> dg.AssetCheckResult:
-    cfg, wh = site.load(), warehouse.get()
+    cfg, wh, store = site.load(), warehouse.get(), ArchiveRoot(archive.root)
     stale = []
     for partition in wh.partitions("video_segments"):
-        stored = pq.read_table(wh.partition_path("video_segments", partition),
+        stored = wh.read_arrow("video_segments", partition,
                                columns=["source", "size_bytes"]).to_pydict()
         then = dict(zip(stored["source"], stored["size_bytes"], strict=True))
         now = {}
-        if archive.path.is_dir():
-            for found in list_segments(archive.path, cfg.archive.pattern, partition["camera"],
+        if store.is_dir():
+            for found in list_segments(store.root, cfg.archive.pattern, partition["camera"],
                                        partition["day"], tz=cfg.tz):
-                now[found.path.relative_to(archive.path).as_posix()] = found.path.stat().st_size
+                now[store.relative(found.path)] = store.size(found.path, found.size)
         if now != then:
             changed = sorted(set(now.items()) ^ set(then.items()))
             stale.append({"camera": int(partition["camera"]), "day": str(partition["day"]),

@@ -56,7 +56,7 @@ def detections(context: dg.AssetExecutionContext, site: SiteResource, archive: A
         camera, day = split_camera_day(key)
         partition = {"camera": camera, "day": day}
         segments = wh.read_partition("video_segments", partition)
-        det, summary = detect_camera_day(segments, archive.path, model, cameras[camera].mask,
+        det, summary = detect_camera_day(segments, archive.location, model, cameras[camera].mask,
                                          camera, day, model_path.name, model_sha)
         for k in stats:
             stats[k] += int(summary[k].sum())
@@ -74,7 +74,8 @@ def detections(context: dg.AssetExecutionContext, site: SiteResource, archive: A
         figures.append(markdown_image(
             detection_figure(det, cfg.timezone, title=f"camera {camera}, {day}"),
             f"detections camera {camera} {day}"))
-    model_meta = {"model": model_path.name, "model_sha256": model_sha}
+    model_meta = {"model": model_path.name, "model_sha256": model_sha,
+                  "providers": ", ".join(model.providers)}
     yield det_writes.result(det_checks.results(), **stats, **model_meta,
                             plots=dg.MetadataValue.md("\n\n".join(figures)))
     yield seg_writes.result(seg_checks.results(), **stats, **model_meta)

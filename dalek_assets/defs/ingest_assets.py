@@ -41,8 +41,8 @@ def video_segments(
     statuses, days = {}, {}
     for key in context.partition_keys:
         camera, day = split_camera_day(key)
-        df = catalog_segments(cfg, archive.path, camera, day)
-        status, reason = day_status(cfg, archive.path, camera, day, df)
+        df = catalog_segments(cfg, archive.location, camera, day)
+        status, reason = day_status(cfg, archive.location, camera, day, df)
         days[key] = status
         if status != "recorded":
             context.log.warning(f"camera {camera} {day}: {status}: {reason}")
@@ -89,7 +89,7 @@ def recording_efficiency(
         camera, day = split_camera_day(key)
         partition = {"camera": camera, "day": day}
         segments = wh.read_partition("video_segments", partition)
-        status = day_status(cfg, archive.path, camera, day, segments)
+        status = day_status(cfg, archive.location, camera, day, segments)
         df = efficiency_of(segments, cfg, camera, day,
                            source=wh.source_of("video_segments", partition), status=status)
         efficiencies.append(float(df["efficiency"].iloc[0]))

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import dagster as dg
 
+from dalek_assets.ingest.archive_store import ArchiveRoot, is_remote
 from dalek_assets.paths import (
     ARCHIVE_ENV_VAR,
     WAREHOUSE_ENV_VAR,
@@ -23,12 +24,13 @@ from dalek_assets.paths import (
     default_warehouse,
 )
 from dalek_assets.reconstruction.detect_segment import default_model_path
-from dalek_assets.reconstruction.detector import OnnxDetector
+from dalek_assets.reconstruction.detector import OnnxDetector, execution_providers
 from dalek_assets.reconstruction.sort import SortParams
 from dalek_assets.site import SITE_ENV_VAR, SiteConfig, load_site
 from dalek_assets.warehouse.store import Warehouse
 
 DETECTOR_ENV_VAR = "DALEK_DETECTOR_MODEL"
+PROVIDERS_ENV_VAR = "DALEK_DETECTOR_PROVIDERS"
 OPEN_METEO_KEY_ENV_VAR = "OPEN_METEO_API_KEY"
 
 
@@ -42,13 +44,21 @@ class SiteResource(dg.ConfigurableResource):
 
 
 class ArchiveResource(dg.ConfigurableResource):
-    """Root folder of the raw video archive (``cam<N>/<YYYY-MM-DD>/*.mp4``)."""
+    """Root of the raw video archive (``cam<N>/<YYYY-MM-DD>/*.mp4``): a folder, or object
+    storage ``s3://bucket/prefix`` (:mod:`dalek_assets.ingest.archive_store`; endpoint and
+    credentials from the standard AWS variables)."""
 
     root: str
 
     @property
     def path(self) -> Path:
+        """The root as a local folder (the OpenSky and weather files' default parent)."""
         return Path(self.root)
+
+    @property
+    def location(self) -> str | Path:
+        """What the segment readers take: the folder, or the normalised ``s3://`` URI."""
+        return ArchiveRoot(self.root).root
 
 
 class WarehouseResource(dg.ConfigurableResource):
@@ -61,12 +71,19 @@ class WarehouseResource(dg.ConfigurableResource):
 
 
 class DetectorResource(dg.ConfigurableResource):
-    """The detector: any YOLO-layout ONNX file (empty = the packaged model)."""
+    """The detector: any YOLO-layout ONNX file (empty = the packaged model).
+
+    ``providers``: onnxruntime execution providers, comma-separated, best first (empty = the
+    CPU); ``CUDAExecutionProvider,CPUExecutionProvider`` for a GPU worker (onnxruntime-gpu).
+    Not part of the code version: the algorithm is the same, and any numerical difference shows
+    in the data versions.
+    """
 
     model_path: str = ""
     conf_threshold: float | None = None  # None: the model's own (metadata), else YOLOv5's 0.25
     iou_threshold: float = 0.45
     batch_size: int = 4
+    providers: str = ""
 
     def path(self) -> Path:
         return Path(self.model_path) if self.model_path else default_model_path()
@@ -77,8 +94,14 @@ class DetectorResource(dg.ConfigurableResource):
             raise dg.Failure(f"no detector model at {path}: run `dalek train-detector` or set "
                              f"{DETECTOR_ENV_VAR} / the detector resource's model_path to a "
                              "YOLO ONNX export")
+        try:
+            providers = execution_providers(self.providers.split(","))
+        except ValueError as exc:  # say which setting asked for it
+            raise dg.Failure(f"detector providers {self.providers!r} "
+                             f"({PROVIDERS_ENV_VAR}): {exc}") from exc
         return OnnxDetector(path, conf_threshold=self.conf_threshold,
-                            iou_threshold=self.iou_threshold, batch_size=self.batch_size)
+                            iou_threshold=self.iou_threshold, batch_size=self.batch_size,
+                            providers=providers)
 
 
 class TrackerResource(dg.ConfigurableResource):
@@ -110,7 +133,7 @@ class AdsbResource(dg.ConfigurableResource):
     match_dist_px: float = 30.0
 
     def states_folder(self, archive_root: Path) -> Path:
-        return Path(self.folder) if self.folder else Path(archive_root) / "opensky"
+        return Path(self.folder) if self.folder else _local_under(archive_root, "opensky")
 
     def database_path(self, archive_root: Path) -> Path | None:
         if self.aircraft_database:
@@ -197,7 +220,17 @@ class WeatherResource(dg.ConfigurableResource):
     api_key: str = ""
 
     def weather_folder(self, archive_root: Path) -> Path:
-        return Path(self.folder) if self.folder else Path(archive_root) / "weather"
+        return Path(self.folder) if self.folder else _local_under(archive_root, "weather")
+
+
+def _local_under(archive_root: Path, name: str) -> Path:
+    """``archive_root/name``, which must be local: the OpenSky and weather readers do not read
+    object storage, so an ``s3://`` archive needs their resource's ``folder`` set."""
+    if is_remote(archive_root):
+        raise ValueError(f"the archive {archive_root} is object storage, whose {name}/ files "
+                         f"are not read from there: set the {name} resource's folder to a "
+                         "local copy")
+    return Path(archive_root) / name
 
 
 def _env_or(name: str, default: str) -> str | dg.EnvVar:
@@ -211,7 +244,8 @@ def default_resources() -> dict[str, dg.ConfigurableResource]:
         "archive": ArchiveResource(root=_env_or(ARCHIVE_ENV_VAR, str(default_archive()))),
         "warehouse": WarehouseResource(root=_env_or(WAREHOUSE_ENV_VAR,
                                                     str(default_warehouse()))),
-        "detector": DetectorResource(model_path=_env_or(DETECTOR_ENV_VAR, "")),
+        "detector": DetectorResource(model_path=_env_or(DETECTOR_ENV_VAR, ""),
+                                     providers=_env_or(PROVIDERS_ENV_VAR, "")),
         "tracker": TrackerResource(),
         "adsb": AdsbResource(),
         "refit": RefitResource(),

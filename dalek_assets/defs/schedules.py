@@ -24,8 +24,7 @@ SITE_DAY_ASSETS = ("adsb_states", "adsb_rejected", "weather_hourly")
 camera_day_job = dg.define_asset_job(
     "camera_day_job",
     selection=dg.AssetSelection.assets(*CAMERA_DAY_ASSETS),
-    description="Every camera-day asset of one camera and one local day, in one process.",
-    executor_def=dg.in_process_executor,
+    description="Every camera-day asset of one camera and one local day, in one run.",
 )
 
 
@@ -45,7 +44,6 @@ site_day_job = dg.define_asset_job(
     "site_day_job",
     selection=dg.AssetSelection.assets(*SITE_DAY_ASSETS),
     description="The site-wide assets of one local day: ADS-B state vectors and weather.",
-    executor_def=dg.in_process_executor,
 )
 
 
@@ -76,7 +74,6 @@ weekly_refit_job = dg.define_asset_job(
     "weekly_refit_job",
     selection=dg.AssetSelection.assets("extrinsic_refit", "extrinsic_refit_pairs"),
     description="The extrinsic refit of one camera and one week (Monday to Sunday, local).",
-    executor_def=dg.in_process_executor,
 )
 
 
@@ -96,7 +93,6 @@ census_month_job = dg.define_asset_job(
     "census_month_job",
     selection=dg.AssetSelection.assets("trajectory_census"),
     description="The census of one hemispherical camera and one local month.",
-    executor_def=dg.in_process_executor,
 )
 CENSUS_ASSETS = ("census_density", "census_bands", "flagged_trajectories", "outlier_limit")
 census_job = dg.define_asset_job(
@@ -104,7 +100,6 @@ census_job = dg.define_asset_job(
     selection=dg.AssetSelection.assets(*CENSUS_ASSETS),
     description="The archive-wide census: density models, threshold and flagged trajectories, "
                 "and the outlier limit.",
-    executor_def=dg.in_process_executor,
 )
 
 

@@ -21,6 +21,12 @@ full scan. ``full_scan_every=1`` lists every folder on every tick. Folder mtimes
 the sensor host's clock: a file server whose clock lags by more than the settle time also leaves
 changes to the next full scan.
 
+An ``s3://`` archive (:mod:`dalek_assets.ingest.archive_store`) has no folder mtimes: every tick
+lists its objects instead, one delimited listing of the root and then each camera's prefix
+recursively (1,000 keys a request: ~100 requests for 100,000 segments), and digests each
+camera-day's (key, size, LastModified) in the same cursor. An object replaced by one of the same
+size within the same second of LastModified is not seen (pyarrow's listing gives no ETag).
+
 A camera-day whose files or folder changed within the last ``settle_seconds`` waits for a later
 tick (a segment still being recorded or copied is not ingested half-written). Camera-days that are
 not partitions yet (the local day in progress, or a future day) or never will be (before the
@@ -61,7 +67,6 @@ from datetime import date, datetime, tzinfo
 from pathlib import Path, PurePosixPath
 
 import dagster as dg
-import pyarrow.parquet as pq
 
 from dalek_assets.defs.partitions import (
     camera_day_key,
@@ -72,6 +77,7 @@ from dalek_assets.defs.partitions import (
 from dalek_assets.defs.resources import ArchiveResource, SiteResource, WarehouseResource
 from dalek_assets.defs.schedules import camera_day_job
 from dalek_assets.ingest.archive import _compile, parse_segment_name, translate
+from dalek_assets.ingest.archive_store import ArchiveRoot, ObjectStat, is_remote
 from dalek_assets.warehouse.store import Warehouse
 
 DEFAULT_SETTLE_SECONDS = 120
@@ -242,6 +248,43 @@ def _files(folder: str) -> Iterable[tuple[str, os.stat_result]]:
                     continue
 
 
+def _object_folders(store: ArchiveRoot, levels: list[_Level]
+                    ) -> tuple[list[_Folder], Callable[[str], list[tuple[str, ObjectStat]]]]:
+    """:func:`_leaf_folders` + :func:`_files` of an ``s3://`` archive, from listings: the root's
+    prefixes (delimited), then every object under each one that names a camera's (or the
+    layout's first) folder, recursively: 1,000 keys a request. A folder's "mtime" is its newest
+    object's LastModified. Objects outside the layout's folders are not looked at."""
+    by_folder: dict[str, list[tuple[str, ObjectStat]]] = {}
+    if not levels:
+        by_folder[store.base.as_posix()] = [(p.name, st) for p, st in store.files(store.base)]
+        tops = []
+    else:
+        tops = [d for d in store.dirs(store.base)
+                if (m := levels[0].regex.fullmatch(d.name)) and _captures(m, levels[0], {})
+                is not None]
+    for top in tops:
+        for path, st in store.files(top, recursive=True):
+            by_folder.setdefault(path.parent.as_posix(), []).append((path.name, st))
+    folders = []
+    for path, files in sorted(by_folder.items()):
+        rel = PurePosixPath(path).relative_to(store.base).parts
+        if len(rel) != len(levels):
+            continue
+        got: dict | None = {}
+        for part, level in zip(rel, levels, strict=True):
+            m = level.regex.fullmatch(part)
+            got = _captures(m, level, got) if m else None
+            if got is None:
+                break
+        if got is None:
+            continue
+        key = (str(camera_day_key(got["camera"], got["day"]))
+               if {"camera", "day"} <= got.keys() else None)
+        folders.append(_Folder(path, "".join(f"{p}/" for p in rel),
+                               max(st.st_mtime_ns for _, st in files), key))
+    return folders, lambda folder: by_folder.get(folder, [])
+
+
 # ----------------------------------------------------------------------------- one tick
 @dataclass
 class SensorSettings:
@@ -288,10 +331,11 @@ class TickResult:
 def _stored_sizes(wh: Warehouse, key: str) -> dict[str, int] | None:
     """{source: size} catalogued by ``video_segments`` for camera-day ``key``, None if never."""
     camera, day = split_camera_day(key)
-    path = wh.partition_path("video_segments", {"camera": camera, "day": day})
-    if not path.is_file():
+    try:
+        t = wh.read_arrow("video_segments", {"camera": camera, "day": day},
+                          columns=["source", "size_bytes"]).to_pydict()
+    except FileNotFoundError:
         return None
-    t = pq.read_table(path, columns=["source", "size_bytes"]).to_pydict()
     return dict(zip(t["source"], (int(s) for s in t["size_bytes"]), strict=True))
 
 
@@ -304,16 +348,21 @@ def scan_tick(root: str | Path, pattern: str, tz: tzinfo, previous: ArchiveCurso
     day has not ended) or ``"outside"``. ``warehouse`` is read on the first tick only.
     """
     now = time.time() if now is None else now
-    root = Path(root)
+    remote = is_remote(root)
+    root = root if remote else Path(root)
     settle_ns = int(settings.settle_seconds * 1e9)
     now_ns = int(now * 1e9)
-    full = (previous is None or settings.full_scan_every <= 1
+    full = (previous is None or settings.full_scan_every <= 1 or remote
             or previous.ticks_since_full + 1 >= settings.full_scan_every)
     watermark_ns = 0 if previous is None else int(previous.scanned_at * 1e9) - settle_ns - 10**9
     counts = dict.fromkeys(("unchanged", "waiting", "not_yet", "outside", "unattributed",
                             "deferred_cap", "folders", "listed", "files"), 0)
 
-    folders = _leaf_folders(root, _levels(pattern)) if root.is_dir() else []
+    if remote:  # no folder mtimes: every tick lists the objects (one listing per camera)
+        folders, files_of = _object_folders(ArchiveRoot(root), _levels(pattern))
+    else:
+        folders = _leaf_folders(root, _levels(pattern)) if root.is_dir() else []
+        files_of = _files
     counts["folders"] = len(folders)
     bound: dict[str, list[_Folder]] = {}
     for f in folders:
@@ -331,13 +380,13 @@ def scan_tick(root: str | Path, pattern: str, tz: tzinfo, previous: ArchiveCurso
         for f in group:
             counts["listed"] += 1
             listing.newest_ns = max(listing.newest_ns, f.mtime_ns)
-            for name, st in _files(f.path):
+            for name, st in files_of(f.path):
                 listing.add(f.rel + name, st)
     for f in folders:
         if f.key is not None:
             continue
         counts["listed"] += 1  # a folder holding several days: every file names its own
-        for name, st in _files(f.path):
+        for name, st in files_of(f.path):
             try:
                 camera, start = parse_segment_name(f.rel + name, pattern, tz=tz)
             except ValueError:
@@ -385,8 +434,8 @@ def scan_tick(root: str | Path, pattern: str, tz: tzinfo, previous: ArchiveCurso
             key = str(camera_day_key(p["camera"], p["day"]))
             if key in seen or partition_of(key) != "yes":
                 continue
-            meta = pq.read_metadata(warehouse.partition_path("video_segments", p))
-            if meta.num_rows:  # it catalogued files that are gone
+            info = warehouse.partition_info("video_segments", p)
+            if info and info["rows"]:  # it catalogued files that are gone
                 candidates.append((key, "removed", "warehouse"))
 
     candidates.sort(key=lambda c: (split_camera_day(c[0])[1], split_camera_day(c[0])[0]))
@@ -448,9 +497,10 @@ def build_archive_sensor(name: str = "archive_sensor", *,
         if context.cursor and previous is None:
             context.log.warning("the cursor is not one this sensor wrote: starting over, "
                                 "against what the warehouse catalogued")
-        if not archive.path.is_dir():
-            return dg.SkipReason(f"archive root {archive.path} does not exist")
-        result = scan_tick(archive.path, cfg.archive.pattern, cfg.tz, previous, settings,
+        store = ArchiveRoot(archive.root)
+        if not store.is_dir():
+            return dg.SkipReason(f"archive root {store.uri} does not exist")
+        result = scan_tick(store.root, cfg.archive.pattern, cfg.tz, previous, settings,
                            partition_classifier(),
                            warehouse=warehouse.get() if previous is None else None)
         summary = result.summary(settle_seconds)

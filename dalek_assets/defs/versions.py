@@ -27,6 +27,8 @@ import ast
 import hashlib
 import importlib.util
 import json
+import os
+import tempfile
 from collections.abc import Iterable, Mapping
 from functools import cache
 from pathlib import Path
@@ -116,16 +118,51 @@ def _strip_docstrings(tree: ast.Module) -> ast.Module:
     return tree
 
 
+#: Parsing the ~60 modules' ASTs is ~0.7 s of every process that loads the code location (the
+#: code server and every run worker), so each module's result is kept on disk, keyed by a hash
+#: of the module's name and exact source bytes: content-addressed, so it is never stale.
+_CACHE_FILE = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") \
+    / "dalek-assets" / "code-versions.json"
+_used: dict[str, list] = {}
+
+
+@cache
+def _disk_cache() -> dict[str, list]:
+    try:
+        return json.loads(_CACHE_FILE.read_text())
+    except (OSError, ValueError):
+        return {}
+
+
+def _save_disk_cache() -> None:
+    """Write this process's entries (atomic replace; a cache that cannot be written is skipped)."""
+    if _used == _disk_cache():
+        return
+    try:
+        _CACHE_FILE.parent.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile("w", dir=_CACHE_FILE.parent, delete=False) as fh:
+            json.dump(_used, fh)
+        os.replace(fh.name, _CACHE_FILE)
+    except OSError:
+        pass
+
+
 @cache
 def _parsed(name: str) -> tuple[str, frozenset[str]] | None:
     """(hash of the docstring-free AST, imported package modules) of one module."""
     path = _module_file(name)
     if path is None:
         return None
-    tree = ast.parse(path.read_text(), filename=str(path))
-    imports = _imports(name, tree, path.name == "__init__.py")
-    digest = hashlib.sha256(ast.dump(_strip_docstrings(tree)).encode()).hexdigest()
-    return digest, frozenset(imports)
+    source = path.read_bytes()
+    key = hashlib.sha256(f"{name}\0{path.name}\0".encode() + source).hexdigest()
+    hit = _disk_cache().get(key)
+    if hit is None:
+        tree = ast.parse(source, filename=str(path))
+        imports = _imports(name, tree, path.name == "__init__.py")
+        hit = [hashlib.sha256(ast.dump(_strip_docstrings(tree)).encode()).hexdigest(),
+               sorted(imports)]
+    _used[key] = hit
+    return hit[0], frozenset(hit[1])
 
 
 def module_closure(roots: Iterable[str]) -> list[str]:
@@ -235,4 +272,5 @@ def asset_code_versions(resources: Mapping[str, object]) -> dict[str, str]:
         versions[name] = stage_version("census_models", census)
     limits = (resources.get("limits") or LimitResource()).model_dump()
     versions["outlier_limit"] = stage_version("outlier_limit", {**census, **limits})
+    _save_disk_cache()
     return versions

@@ -14,6 +14,10 @@ spec such as ``02d``), ``day`` (a :class:`datetime.date`, optional strftime spec
 
 Names that do not follow the pattern are not dropped: :func:`list_segments` returns them with a
 parse error so the ingest can record each one as ``bad_name`` instead of silently losing data.
+
+The root may be object storage (``s3://bucket/prefix``, :mod:`dalek_assets.ingest.archive_store`):
+the same pattern then gives the prefix of a camera's day, listed alone (never the bucket), and
+the same regular expressions parse the keys.
 """
 
 from __future__ import annotations
@@ -22,8 +26,11 @@ import re
 import string
 from dataclasses import dataclass
 from datetime import UTC, date, datetime, tzinfo
+from fnmatch import fnmatchcase
 from functools import lru_cache
 from pathlib import Path, PurePath, PurePosixPath
+
+from dalek_assets.ingest.archive_store import ArchiveRoot, is_remote
 
 DEFAULT_PATTERN = "cam{camera}/{day}/cam{camera}_{start:%Y%m%dT%H%M%SZ}.mp4"
 FIELDS = ("camera", "day", "start")
@@ -54,10 +61,11 @@ class SegmentFile:
     record them as ``bad_name`` rather than lose them.
     """
 
-    path: Path
+    path: PurePath  # a local Path; in an s3 archive the PurePosixPath ``bucket/key``
     camera: int | None
     start_utc: datetime | None
     error: str | None
+    size: int | None = None  # from the listing (s3); None: ask the file
 
     @property
     def ok(self) -> bool:
@@ -195,17 +203,20 @@ def parse_segment_name(
     return camera, start
 
 
+def _day_parts(pattern: str, camera: int, day: date) -> list[str]:
+    """The pattern's folder components with camera and day filled in; a ``{start}``-dependent
+    component becomes the wildcard ``*``."""
+    filled: list[str] = []
+    for part in PurePosixPath(pattern).parts[:-1]:
+        fields = {f for _, f, _, _ in string.Formatter().parse(part) if f}
+        filled.append("*" if "start" in fields else part.format(camera=int(camera), day=day))
+    return filled
+
+
 def _day_dirs(root: Path, pattern: str, camera: int, day: date) -> list[Path]:
     """Folders that can hold ``camera``'s segments of local ``day``: the pattern's folder part
     with camera and day filled in and any ``{start}``-dependent component as a wildcard."""
-    dir_parts = PurePosixPath(pattern).parts[:-1]
-    filled: list[str] = []
-    for part in dir_parts:
-        fields = {f for _, f, _, _ in string.Formatter().parse(part) if f}
-        if "start" in fields:
-            filled.append("*")
-        else:
-            filled.append(part.format(camera=int(camera), day=day))
+    filled = _day_parts(pattern, camera, day)
     if not filled:
         return [root]
     rel = "/".join(filled)
@@ -215,8 +226,26 @@ def _day_dirs(root: Path, pattern: str, camera: int, day: date) -> list[Path]:
     return [d] if d.is_dir() else []
 
 
-def day_folders(root: str | Path, pattern: str, camera: int, day: date) -> list[Path]:
+def _object_day_dirs(store: ArchiveRoot, pattern: str, camera: int, day: date,
+                     check: bool = True) -> list[PurePath]:
+    """:func:`_day_dirs` on object storage: a wildcard component costs one delimited listing
+    per prefix above it; without one, the day's prefix is the answer (``check``: only if
+    objects are under it)."""
+    frontier = [store.base]
+    for part in _day_parts(pattern, camera, day):
+        if "*" in part:
+            frontier = [d for f in frontier for d in store.dirs(f) if fnmatchcase(d.name, part)]
+        else:
+            frontier = [f / part for f in frontier]
+    if check and not any("*" in p for p in _day_parts(pattern, camera, day)):
+        frontier = [f for f in frontier if store.is_dir(f)]
+    return frontier
+
+
+def day_folders(root: str | Path, pattern: str, camera: int, day: date) -> list[PurePath]:
     """The existing folders that hold ``camera``'s segments of local ``day`` (may be none)."""
+    if is_remote(root):
+        return _object_day_dirs(ArchiveRoot(root), pattern, camera, day)
     return _day_dirs(Path(root), pattern, camera, day)
 
 
@@ -231,35 +260,37 @@ def list_segments(
     filed under the wrong day come back after the good ones, sorted by name, with ``error`` set.
     A pattern without a ``{day}`` folder needs ``tz`` to pick the day's files out of the flat
     folder; there, unparseable names are returned for every day asked about.
+    On an ``s3://`` root the paths are ``bucket/key`` (:class:`PurePosixPath`) with ``size`` set,
+    from one delimited listing of the day's prefix.
     """
-    root = Path(root)
     comp = _compile(pattern)
     if comp.day_spec is None and tz is None:
         raise ValueError(f"pattern {pattern!r} has no {{day}} field: pass tz to select a day")
+    if is_remote(root):
+        store = ArchiveRoot(root)
+        found = [(p, st.st_size) for folder in
+                 _object_day_dirs(store, pattern, camera, day, check=False)
+                 for p, st in store.files(folder)]
+    else:
+        found = [(path, None) for folder in _day_dirs(Path(root), pattern, camera, day)
+                 for path in folder.iterdir()
+                 if not path.name.startswith(".") and path.is_file()]
     good: list[SegmentFile] = []
     bad: list[SegmentFile] = []
-    for folder in _day_dirs(root, pattern, camera, day):
-        for path in folder.iterdir():
-            if path.name.startswith(".") or not path.is_file():
-                continue
-            try:
-                cam, start = parse_segment_name(path, pattern, tz=tz)
-            except ValueError as exc:
-                bad.append(SegmentFile(path, None, None, str(exc)))
-                continue
-            if cam != int(camera):
-                bad.append(
-                    SegmentFile(
-                        path,
-                        cam,
-                        start,
-                        f"{path.name}: camera {cam} file in camera {camera}'s folder",
-                    )
-                )
-                continue
-            if comp.day_spec is None and start.astimezone(tz).date() != day:
-                continue  # flat layout: another day's segment, not ours
-            good.append(SegmentFile(path, cam, start, None))
+    for path, size in found:
+        try:
+            cam, start = parse_segment_name(path, pattern, tz=tz)
+        except ValueError as exc:
+            bad.append(SegmentFile(path, None, None, str(exc), size))
+            continue
+        if cam != int(camera):
+            bad.append(SegmentFile(path, cam, start,
+                                   f"{path.name}: camera {cam} file in camera {camera}'s folder",
+                                   size))
+            continue
+        if comp.day_spec is None and start.astimezone(tz).date() != day:
+            continue  # flat layout: another day's segment, not ours
+        good.append(SegmentFile(path, cam, start, None, size))
     good.sort(key=lambda s: (s.start_utc, s.path.name))
     bad.sort(key=lambda s: s.path.name)
     return good + bad

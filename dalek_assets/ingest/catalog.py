@@ -6,6 +6,11 @@ the archive is silently dropped: bad files carry a non-ok ``status`` and a ``rea
 root for one camera) is a valid, empty partition, but never a silent one: :func:`day_status` says
 which case it is, and the assets put it in their metadata, their log and ``recording_efficiency``.
 A missing archive root is a configuration error and raises.
+
+An ``s3://`` root (:mod:`dalek_assets.ingest.archive_store`) is listed by prefix and each object
+probed from a temporary local copy; ``path`` is then the object's URI, ``source`` the same
+relative key as in a local archive. An object that cannot be fetched (gone since the listing,
+or the server refused it) is a ``corrupt`` row whose reason says so, like an unreadable file.
 """
 
 from __future__ import annotations
@@ -15,34 +20,52 @@ from pathlib import Path
 
 import pandas as pd
 
-from dalek_assets.ingest.archive import day_folders, list_segments
-from dalek_assets.ingest.probe import probe_segment
+from dalek_assets.ingest.archive import SegmentFile, day_folders, list_segments
+from dalek_assets.ingest.archive_store import ArchiveRoot, open_local
+from dalek_assets.ingest.probe import _row, probe_segment
 from dalek_assets.site import SiteConfig
 from dalek_assets.warehouse.tables import VIDEO_SEGMENTS
 
 
-def catalog_segments(site: SiteConfig, root: Path, camera: int, day: date) -> pd.DataFrame:
+def _unfetched(found: SegmentFile, uri: str, exc: OSError) -> dict:
+    """The row of an object that cannot be copied here: ``corrupt``, as an unreadable file."""
+    row = _row(found.path)
+    row.update(size_bytes=found.size, start_utc=found.start_utc, status="corrupt",
+               reason=f"cannot be read: {type(exc).__name__}: {exc}")
+    return row
+
+
+def catalog_segments(site: SiteConfig, root: str | Path, camera: int, day: date
+                     ) -> pd.DataFrame:
     """Probe every segment file of ``camera`` on local ``day`` under archive ``root``."""
-    root = Path(root)
-    if not root.is_dir():
-        raise FileNotFoundError(f"archive root {root} does not exist (set DALEK_ARCHIVE?)")
+    store = ArchiveRoot(root)
+    if not store.is_dir():
+        raise FileNotFoundError(f"archive root {store.uri} does not exist (set DALEK_ARCHIVE?)")
     cam = site.camera(camera)
     rows = []
-    for found in list_segments(root, site.archive.pattern, camera, day, tz=site.tz):
-        row = probe_segment(
-            found.path,
-            expected_width=cam.width,
-            expected_height=cam.height,
-            expected_fps=site.archive.fps,
-            nominal_seconds=site.archive.segment_seconds,
-            pattern=site.archive.pattern,
-            tz=site.tz,
-        )
+    for found in list_segments(store.root, site.archive.pattern, camera, day, tz=site.tz):
+        uri = store.uri_of(found.path)
+        try:
+            with open_local(uri) as local:
+                row = probe_segment(
+                    local,
+                    expected_width=cam.width,
+                    expected_height=cam.height,
+                    expected_fps=site.archive.fps,
+                    nominal_seconds=site.archive.segment_seconds,
+                    pattern=site.archive.pattern,
+                    tz=site.tz,
+                )
+                if store.remote:
+                    row["reason"] = row["reason"].replace(str(local), uri)
+        except OSError as exc:  # an object gone since the listing, or refused by the server
+            row = _unfetched(found, uri, exc)
+        row["path"] = uri
         if found.error and row["status"] == "ok":  # e.g. another camera's file in this folder
             row["status"], row["reason"] = "bad_name", found.error
         row["checksum_sha256"] = row.pop("checksum")
         row["file_name"] = found.path.name
-        row["source"] = found.path.relative_to(root).as_posix()
+        row["source"] = store.relative(found.path)
         rows.append(row)
     df = pd.DataFrame(rows, columns=VIDEO_SEGMENTS.names)
     for col in ("start_utc", "end_utc"):
@@ -50,7 +73,7 @@ def catalog_segments(site: SiteConfig, root: Path, camera: int, day: date) -> pd
     return df
 
 
-def day_status(site: SiteConfig, root: Path, camera: int, day: date,
+def day_status(site: SiteConfig, root: str | Path, camera: int, day: date,
                segments: pd.DataFrame) -> tuple[str, str]:
     """(status, reason) of a camera-day's footage, from its folder and its catalogued segments.
 
@@ -60,14 +83,17 @@ def day_status(site: SiteConfig, root: Path, camera: int, day: date,
     """
     if (segments["status"] == "ok").any():
         return "recorded", ""
-    folders = day_folders(root, site.archive.pattern, camera, day)
+    store = ArchiveRoot(root)
+    folders = day_folders(store.root, site.archive.pattern, camera, day)
     if not folders:
-        where = Path(root) / site.archive.pattern.split("/")[0].format(camera=camera, day=day)
-        return "no_folder", (f"no folder for camera {camera} on {day} under {root} (looked for "
-                             f"{site.archive.pattern!r}; {where} "
-                             f"{'exists' if where.is_dir() else 'does not exist'}): the camera "
-                             "was down all day, or the archive root is wrong for this camera")
+        where = store.join(site.archive.pattern.split("/")[0].format(camera=camera, day=day))
+        return "no_folder", (f"no folder for camera {camera} on {day} under {store.uri} (looked "
+                             f"for {site.archive.pattern!r}; {store.uri_of(where)} "
+                             f"{'exists' if store.is_dir(where) else 'does not exist'}): the "
+                             "camera was down all day, or the archive root is wrong for this "
+                             "camera")
     if segments.empty:
-        return "empty_folder", f"{', '.join(map(str, folders))} holds no segment files"
+        return "empty_folder", (f"{', '.join(store.uri_of(f) for f in folders)} holds no "
+                                "segment files")
     return "no_usable_segments", (f"{len(segments)} file(s), none readable: "
                                   + "; ".join(sorted(set(segments["status"]))))

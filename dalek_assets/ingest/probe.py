@@ -20,6 +20,7 @@ import cv2
 import numpy as np
 
 from dalek_assets.ingest.archive import DEFAULT_PATTERN, parse_segment_name
+from dalek_assets.ingest.archive_store import open_video
 
 STATUSES = ("ok", "empty", "corrupt", "truncated", "wrong_resolution", "wrong_fps", "bad_name")
 # Which problem names a file that has several: integrity first, then naming, then format.
@@ -213,22 +214,25 @@ def iter_frames(path: str | os.PathLike, start: int = 0) -> Iterator[tuple[int, 
 
     For the detector stage: memory stays at one frame whatever the segment length. Raises
     :class:`ValueError` if the file cannot be opened or ``start`` cannot be reached (probe the
-    file first; only ``ok`` segments are meant to be streamed).
+    file first; only ``ok`` segments are meant to be streamed). An ``s3://`` path is read from a
+    temporary local copy, deleted when the generator ends
+    (:func:`~dalek_assets.ingest.archive_store.open_video`).
     """
-    cap = cv2.VideoCapture(str(path), cv2.CAP_FFMPEG)
-    try:
-        if not cap.isOpened():
-            raise ValueError(f"{path}: cannot be opened as a video")
-        if start > 0 and not cap.set(cv2.CAP_PROP_POS_FRAMES, start):
-            raise ValueError(f"{path}: cannot seek to frame {start}")
-        index = int(start)
-        while True:
-            ok, frame = cap.read()
-            if not ok:
-                return
-            if frame.ndim == 3:
-                frame = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
-            yield index, frame
-            index += 1
-    finally:
-        cap.release()
+    with open_video(path) as local:
+        cap = cv2.VideoCapture(str(local), cv2.CAP_FFMPEG)
+        try:
+            if not cap.isOpened():
+                raise ValueError(f"{path}: cannot be opened as a video")
+            if start > 0 and not cap.set(cv2.CAP_PROP_POS_FRAMES, start):
+                raise ValueError(f"{path}: cannot seek to frame {start}")
+            index = int(start)
+            while True:
+                ok, frame = cap.read()
+                if not ok:
+                    return
+                if frame.ndim == 3:
+                    frame = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
+                yield index, frame
+                index += 1
+        finally:
+            cap.release()

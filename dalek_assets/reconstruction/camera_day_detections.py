@@ -4,7 +4,9 @@ Paper, "Reconstruction of Aerial Objects Using YOLOv5 and SORT" and "Basic Check
 Dataset". Only ``ok`` segments of ``video_segments`` are read; a segment that fails while being
 decoded is recorded in the per-segment summary (``error``) and the day goes on. Each detection
 gets a warehouse-unique id (:mod:`dalek_assets.ids`) and the timestamp of its
-frame (segment start + frame index / fps).
+frame (segment start + frame index / fps). ``archive_root`` may be ``s3://bucket/prefix``: each
+segment is then decoded from a temporary local copy (:mod:`dalek_assets.ingest.archive_store`),
+and an object that is gone is recorded like a local file that cannot be opened.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ from pathlib import Path
 import pandas as pd
 
 from dalek_assets.ids import camera_day_ids
+from dalek_assets.ingest.archive_store import ArchiveRoot
 from dalek_assets.reconstruction.detect_segment import DETECTION_COLUMNS, detect_segment
 from dalek_assets.reconstruction.detector import OnnxDetector
 
@@ -22,7 +25,7 @@ SUMMARY_KEYS = ("frames_expected", "frames_read", "ffc_frames", "ffc_dropped", "
                 "detections", "masked_detections")
 
 
-def detect_camera_day(segments: pd.DataFrame, archive_root: Path, detector: OnnxDetector,
+def detect_camera_day(segments: pd.DataFrame, archive_root: str | Path, detector: OnnxDetector,
                       mask, camera: int, day: date, model_name: str, model_sha256: str = ""):
     """(detections, per-segment summary) DataFrames of one camera-day.
 
@@ -30,10 +33,11 @@ def detect_camera_day(segments: pd.DataFrame, archive_root: Path, detector: Onnx
     tell two trainings of ``detector.onnx`` apart.
     """
     ok = segments[segments["status"] == "ok"].sort_values("start_utc")
+    store = ArchiveRoot(archive_root)
     dets, summaries = [], []
     for seg in ok.itertuples():
         try:
-            df, summary = detect_segment(Path(archive_root) / seg.source, detector, mask)
+            df, summary = detect_segment(store.locate(seg.source), detector, mask)
             error = ""
         except (ValueError, OSError) as exc:
             df, summary = pd.DataFrame(columns=list(DETECTION_COLUMNS)), {}

@@ -33,6 +33,7 @@ import cv2
 import numpy as np
 import pandas as pd
 
+from dalek_assets.ingest.archive_store import open_video
 from dalek_assets.mot import write_mot
 from dalek_assets.reconstruction.detector import OnnxDetector
 from dalek_assets.reconstruction.ffc import FFCDetector, drop_ffc_detections
@@ -91,13 +92,14 @@ def _empty_frame() -> pd.DataFrame:
                       "masked": bool, "ffc": bool})
 
 
-def _iter_decoded(path: Path):
+def _iter_decoded(path: Path, shown: str | Path | None = None):
     """Yield ``(index, grey HxW, decoded frame)``: :func:`~dalek_assets.ingest.probe.iter_frames`
-    (same grey frames, same errors) that also hands out the decoder's BGR frame."""
+    (same grey frames, same errors) that also hands out the decoder's BGR frame. ``shown``:
+    the name errors give (the s3 URI of a temporary copy)."""
     cap = cv2.VideoCapture(str(path), cv2.CAP_FFMPEG)
     try:
         if not cap.isOpened():
-            raise ValueError(f"{path}: cannot be opened as a video")
+            raise ValueError(f"{shown or path}: cannot be opened as a video")
         index = 0
         while True:
             ok, frame = cap.read()
@@ -137,17 +139,25 @@ def detect_segment(
     detections, masked_detections, seconds, fps. A file that cannot
     be opened raises :class:`ValueError` (probe segments first); a decode failure mid-file
     (an exception, or the stream ending before the container's frame count) ends the segment
-    and is recorded in ``decode_errors``, not raised.
+    and is recorded in ``decode_errors``, not raised. An ``s3://`` path is decoded from a
+    temporary local copy (:func:`~dalek_assets.ingest.archive_store.open_video`), deleted after.
     """
     t0 = time.perf_counter()
-    path = Path(path)
+    with open_video(path) as local:
+        return _detect_local(local, path, detector, mask, batch, ffc, ffc_pad, t0)
+
+
+def _detect_local(path: Path, shown, detector: OnnxDetector, mask, batch: int | None,
+                  ffc: FFCDetector | None, ffc_pad: float, t0: float
+                  ) -> tuple[pd.DataFrame, dict]:
+    """:func:`detect_segment` of a local file; ``shown``: the path as the caller gave it."""
     B = int(batch or detector.batch_size)
     if B < 1:
         raise ValueError(f"batch must be >= 1, got {batch}")
     tmask = None if mask is None else mask if isinstance(mask, TreelineMask) else TreelineMask(mask)
     expected = _frame_count(path)
     ffc = ffc or FFCDetector()
-    stream = _iter_decoded(path)
+    stream = _iter_decoded(path, shown)
     crops: np.ndarray | None = None  # the FFC search regions of the batch, as decoded
     parts: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # (frame idx, det, ffc flag)
     buf: np.ndarray | None = None
@@ -211,7 +221,7 @@ def detect_segment(
     df = _table(parts, detector.names, tmask)
     seconds = time.perf_counter() - t0
     summary = {
-        "path": str(path),
+        "path": str(shown),
         "frames_read": n_read,
         "frames_expected": expected,
         "ffc_frames": n_ffc,

@@ -235,6 +235,25 @@ def nms(boxes: np.ndarray, scores: np.ndarray, iou_threshold: float, max_det: in
     return np.asarray(keep, dtype=np.intp)
 
 
+def execution_providers(requested: Sequence[str] | None = None) -> list[str]:
+    """onnxruntime execution providers, best first (issue 13: a GPU worker by configuration).
+
+    None or empty: the CPU. ``["CUDAExecutionProvider", "CPUExecutionProvider"]`` runs the model
+    on the GPU and any operator CUDA lacks on the CPU. A provider this onnxruntime build lacks is
+    an error, not onnxruntime's silent fall-back to the CPU: a "GPU" worker that quietly ran on
+    its CPU would be a capacity plan off by an order of magnitude. The CUDA provider needs the
+    ``onnxruntime-gpu`` package (instead of ``onnxruntime``) and CUDA on the worker.
+    """
+    wanted = [p.strip() for p in (requested or []) if p.strip()] or ["CPUExecutionProvider"]
+    available = ort.get_available_providers()
+    missing = [p for p in wanted if p not in available]
+    if missing:
+        raise ValueError(f"onnxruntime {ort.__version__} here has no {', '.join(missing)} "
+                         f"(available: {', '.join(available)}); the CUDA provider needs "
+                         "onnxruntime-gpu and CUDA on this worker")
+    return wanted
+
+
 def _cores() -> int:
     """Cores this process may run on (the affinity mask, not the machine's count)."""
     try:
@@ -272,6 +291,7 @@ class OnnxDetector:
         intra_op_num_threads: int | None = None,
         layout: str | None = None,
         agnostic_nms: bool = False,
+        providers: Sequence[str] | None = None,
     ) -> None:
         if layout is not None and layout not in LAYOUTS:
             raise ValueError(f"layout must be one of {LAYOUTS}, got {layout!r}")
@@ -284,7 +304,9 @@ class OnnxDetector:
         opts.inter_op_num_threads = 1
         opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
         src = model if isinstance(model, bytes) else str(model)
-        self.session = ort.InferenceSession(src, opts, providers=["CPUExecutionProvider"])
+        self.session = ort.InferenceSession(src, opts, providers=execution_providers(providers))
+        #: The providers the session actually uses, best first (recorded in the metadata).
+        self.providers: list[str] = list(self.session.get_providers())
 
         inp = self.session.get_inputs()[0]
         self.input_name: str = inp.name

@@ -20,7 +20,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 # Constant-velocity model with dt = 1 frame, measurement of (u, v, s, r).
 F = np.eye(7)
@@ -112,6 +111,7 @@ def _match(iou: np.ndarray, iou_threshold: float) -> tuple[np.ndarray, np.ndarra
     if len(md) and (len(md) == 1 or (md[1:] > md[:-1]).all()) and (
             np.bincount(mt).max() == 1):
         return md, mt
+    from scipy.optimize import linear_sum_assignment  # lazily (start-up cost)
     md, mt = linear_sum_assignment(-iou)
     ok = iou[md, mt] >= iou_threshold
     return md[ok], mt[ok]

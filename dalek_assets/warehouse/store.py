@@ -27,6 +27,17 @@ never against the database file, and the search path is a session setting, not s
 file; absolute globs would make a copy silently read the original's files.) A plain DuckDB
 client therefore reads a warehouse from inside its folder, or after
 ``SET file_search_path = '<root>'``; from anywhere else it fails with "No files found".
+
+**A warehouse in object storage** (issue 13): ``Warehouse("s3://bucket/prefix")`` keeps the same
+layout, footers and data versions in an S3 bucket (:mod:`dalek_assets.warehouse.objectstore`:
+configuration from the AWS environment variables, and why a partition is replaced atomically
+there without a rename: one object, one PUT or multipart upload, visible whole). It has no
+``dalek.duckdb`` and no catalogue flock: S3 has no shared lock to serialise view creation, and
+DuckDB 2.0 has no S3 reader offline (httpfs must be downloaded), so :meth:`Warehouse.query`
+opens a private DuckDB session instead, reads the partitions of the tables the SQL names (each
+one whole, old or new), and registers each table's union of partitions (union by name, as the
+local views) as a view of that name. Such views are objects of that session, so there is no
+catalogue to keep.
 """
 
 from __future__ import annotations
@@ -36,9 +47,10 @@ import hashlib
 import json
 import logging
 import os
+import tempfile
 import time
-import uuid
 from collections.abc import Iterator, Mapping
+from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass
 from datetime import UTC, date, datetime
@@ -47,8 +59,8 @@ from pathlib import Path
 import duckdb
 import pandas as pd
 import pyarrow as pa
-import pyarrow.parquet as pq
 
+from dalek_assets.warehouse.objectstore import open_store
 from dalek_assets.warehouse.tables import LINEAGE, TABLES, full_schema
 
 log = logging.getLogger(__name__)
@@ -61,6 +73,8 @@ MARKER_DIR = ".catalog"
 META_KEY = b"dalek"
 #: Columns that change on every run and so are left out of the data version.
 VOLATILE = {f.name for f in LINEAGE}
+#: Parallel GETs of an object-storage query session.
+S3_READERS = 16
 
 
 @dataclass(frozen=True)
@@ -76,11 +90,12 @@ class WriteResult:
     """What a partition write produced, for Dagster metadata.
 
     ``view_pending``: the table had no view yet and the catalogue was locked by another process;
-    the partition is written, and the next query creates the view.
+    the partition is written, and the next query creates the view. ``path``: the file, or its
+    ``s3://`` URI in object storage.
     """
 
     table: str
-    path: Path
+    path: Path | str
     row_count: int
     schema: pa.Schema
     data_version: str
@@ -127,40 +142,66 @@ def _sql_str(text: str) -> str:
 
 
 class Warehouse:
-    """A folder of Parquet partitions plus the DuckDB catalogue of views over them.
+    """A folder (or ``s3://bucket/prefix``) of Parquet partitions plus the DuckDB catalogue of
+    views over them.
 
     ``lock_timeout_s`` bounds how long queries and :meth:`refresh_views` wait for the catalogue;
     ``view_wait_s`` bounds how long a write that must create a table's first view waits before
-    leaving the view pending (a write never fails on the catalogue).
+    leaving the view pending (a write never fails on the catalogue). ``root`` is the resolved
+    folder (a ``Path``), or the ``s3://`` URI (a ``str``).
     """
 
     def __init__(self, root: str | os.PathLike, lock_timeout_s: float = 30.0,
                  view_wait_s: float = 0.5):
-        self.root = Path(root).resolve()
+        self.store = open_store(root)
+        self.root = self.store.root
         self.lock_timeout_s = lock_timeout_s
         self.view_wait_s = view_wait_s
 
     @property
-    def db_path(self) -> Path:
-        return self.root / DB_FILE
+    def is_local(self) -> bool:
+        return self.store.is_local
+
+    @property
+    def db_path(self) -> Path | None:
+        """The DuckDB catalogue file; None in object storage, which has none."""
+        return self.root / DB_FILE if self.is_local else None
 
     # ----------------------------------------------------------------- partitions
-    def partition_dir(self, table: str, partition: Mapping[str, object]) -> Path:
+    def _rel_dir(self, table: str, partition: Mapping[str, object]) -> str:
         keys, _ = TABLES[table]
-        path = self.root / table
+        parts = [table]
         for field in keys:
             if field.name not in partition:
                 raise KeyError(f"table {table} is partitioned by {[f.name for f in keys]}")
-            path = path / f"{field.name}={_partition_value(field, partition[field.name])}"
-        return path
+            parts.append(f"{field.name}={_partition_value(field, partition[field.name])}")
+        return "/".join(parts)
 
-    def partition_path(self, table: str, partition: Mapping[str, object]) -> Path:
-        return self.partition_dir(table, partition) / PARTITION_FILE
+    def _rel(self, table: str, partition: Mapping[str, object]) -> str:
+        return f"{self._rel_dir(table, partition)}/{PARTITION_FILE}"
+
+    def partition_dir(self, table: str, partition: Mapping[str, object]) -> Path | str:
+        return self.store.location(self._rel_dir(table, partition))
+
+    def partition_path(self, table: str, partition: Mapping[str, object]) -> Path | str:
+        """The partition's file (a ``Path``), or its ``s3://`` URI; read it with
+        :meth:`read_partition`/:meth:`read_arrow`, which work on both."""
+        return self.store.location(self._rel(table, partition))
+
+    def has_partition(self, table: str, partition: Mapping[str, object]) -> bool:
+        return self.store.exists(self._rel(table, partition))
 
     def source_of(self, table: str, partition: Mapping[str, object]) -> str:
         """The partition file relative to the warehouse root (posix), for ``source`` columns:
         it stays true when the warehouse is copied or synced elsewhere."""
-        return self.partition_path(table, partition).relative_to(self.root).as_posix()
+        return self._rel(table, partition)
+
+    @contextmanager
+    def lock(self, name: str) -> Iterator[None]:
+        """An exclusive lock ``name`` (a path relative to the root). In object storage it holds
+        among the processes of one host only (S3 has no lock; see ``objectstore``)."""
+        with self.store.lock(name):
+            yield
 
     def to_arrow(
         self, table: str, df: pd.DataFrame, partition: Mapping[str, object], lineage: Lineage
@@ -211,27 +252,29 @@ class Warehouse:
         meta = dict(arrow.schema.metadata or {})
         meta[META_KEY] = json.dumps(info, sort_keys=True).encode()
         arrow = arrow.replace_schema_metadata(meta)
-        final = self.partition_path(table, partition)
-        final.parent.mkdir(parents=True, exist_ok=True)
-        tmp = final.parent / f".{PARTITION_FILE}.{uuid.uuid4().hex}.tmp"
-        try:
-            pq.write_table(arrow, tmp, compression="zstd")
-            with open(tmp, "rb") as fh:
-                os.fsync(fh.fileno())
-            os.replace(tmp, final)
-        finally:
-            tmp.unlink(missing_ok=True)
+        # Locally a temporary file renamed over the old one; in S3 one whole-object upload.
+        final = self.store.write_parquet(self._rel(table, partition), arrow, compression="zstd")
         pending = not self.ensure_view(table)
         return WriteResult(table, final, arrow.num_rows, arrow.schema, version, pending)
 
-    def read_partition(self, table: str, partition: Mapping[str, object]) -> pd.DataFrame:
+    def read_arrow(self, table: str, partition: Mapping[str, object],
+                   columns: list[str] | None = None) -> pa.Table:
+        """One partition as stored (old or new whole, never half); a partition never written
+        raises ``FileNotFoundError``."""
+        rel = self._rel(table, partition)
+        try:
+            return self.store.read_table(rel, columns=columns)
+        except FileNotFoundError:
+            raise FileNotFoundError(f"{table} partition {dict(partition)} has not been "
+                                    f"materialized ({self.store.location(rel)})") from None
+
+    def read_partition(self, table: str, partition: Mapping[str, object],
+                       columns: list[str] | None = None) -> pd.DataFrame:
         """Read one partition; a partition never written raises ``FileNotFoundError``."""
-        path = self.partition_path(table, partition)
-        if not path.exists():
-            raise FileNotFoundError(
-                f"{table} partition {dict(partition)} has not been materialized ({path})"
-            )
-        return pq.read_table(path).to_pandas()
+        if self.is_local and not self.store.exists(self._rel(table, partition)):
+            raise FileNotFoundError(f"{table} partition {dict(partition)} has not been "
+                                    f"materialized ({self.partition_path(table, partition)})")
+        return self.read_arrow(table, partition, columns).to_pandas()
 
     def partition_info(self, table: str, partition: Mapping[str, object]) -> dict | None:
         """Lineage of a partition from its Parquet footer alone (no data read): ``data_version``,
@@ -239,9 +282,8 @@ class Warehouse:
 
         A file written before footers carried lineage gives None for all but ``rows``.
         """
-        path = self.partition_path(table, partition)
         try:
-            meta = pq.read_metadata(path)
+            meta = self.store.read_metadata(self._rel(table, partition))
         except FileNotFoundError:
             return None
         raw = (meta.metadata or {}).get(META_KEY)
@@ -260,8 +302,7 @@ class Warehouse:
         fields = {f.name: f for f in TABLES[table][0]}
         keys = list(fields)
         found = []
-        for path in (self.root / table).glob("/".join(["*"] * len(keys) + [PARTITION_FILE])):
-            parts = path.relative_to(self.root / table).parts[:-1]
+        for parts in self.store.glob(table, len(keys), PARTITION_FILE):
             pairs = [p.split("=", 1) for p in parts]
             if [k for k, *_ in pairs] != keys or any(len(p) != 2 for p in pairs):
                 continue
@@ -272,7 +313,8 @@ class Warehouse:
         return sorted(found, key=lambda d: [d[k] for k in keys])
 
     def tables_with_data(self) -> list[str]:
-        return [t for t in TABLES if any((self.root / t).glob(f"**/{PARTITION_FILE}"))]
+        found = self.store.top_dirs_with(PARTITION_FILE)
+        return [t for t in TABLES if t in found]
 
     # ----------------------------------------------------------------- DuckDB views
     @staticmethod
@@ -341,7 +383,8 @@ class Warehouse:
                                 "where not internal").fetchall())
 
     def existing_views(self) -> set[str]:
-        if not self.db_path.exists():
+        """The catalogue's views (object storage has no catalogue: none)."""
+        if not self.is_local or not self.db_path.exists():
             return set()
         con = self._connect(read_only=True)
         try:
@@ -380,9 +423,10 @@ class Warehouse:
 
         With the table's marker present this touches no DuckDB file. Otherwise it waits at most
         ``view_wait_s`` for the catalogue: a user's read-write connection leaves the view pending
-        (logged) for the next :meth:`query`/:meth:`refresh_views`, never an error.
+        (logged) for the next :meth:`query`/:meth:`refresh_views`, never an error. In object
+        storage there is nothing to create (each query session makes its own views).
         """
-        if self._marker(table).exists():
+        if not self.is_local or self._marker(table).exists():
             return True
         try:
             self._create_views([table], self.view_wait_s, skip_marked=True)
@@ -393,8 +437,11 @@ class Warehouse:
             return False
 
     def refresh_views(self) -> list[str]:
-        """(Re)create the view of every table that has at least one partition file."""
+        """(Re)create the view of every table that has at least one partition file (in object
+        storage: only list them, there is no catalogue)."""
         tables = self.tables_with_data()
+        if not self.is_local:
+            return tables
         self._create_views(tables, self.lock_timeout_s, skip_marked=False)
         return tables
 
@@ -403,7 +450,10 @@ class Warehouse:
 
         Views that are pending or built for another layout are (re)created first, so a copied
         warehouse, or one whose writes found the catalogue locked, answers from its own files.
+        In object storage: :meth:`_query_session`.
         """
+        if not self.is_local:
+            return self._query_session(sql)
         if not self.root.is_dir():
             raise FileNotFoundError(
                 f"no warehouse at {self.root}: run `dalek demo` or materialize assets first"
@@ -420,3 +470,44 @@ class Warehouse:
             return names, cur.fetchall()
         finally:
             con.close()
+
+    # ----------------------------------------------------------------- object storage
+    def _snapshot(self, table: str) -> pa.Table:
+        """Every partition of ``table``, each read whole (one GET), concatenated by column name
+        (a column missing in older partitions reads as null, as ``union_by_name``)."""
+        parts = self.partitions(table)
+        with ThreadPoolExecutor(max_workers=S3_READERS) as pool:
+            tables = list(pool.map(lambda p: self.read_arrow(table, p), parts))
+        tables = [t.replace_schema_metadata(None) for t in tables]
+        if not tables:
+            return full_schema(table).empty_table()
+        return pa.concat_tables(tables, promote_options="permissive")
+
+    def _query_session(self, sql: str) -> tuple[list[str], list[tuple]]:
+        """``query`` over object storage: a private read-only DuckDB session in which each table
+        that ``sql`` names and that has data is a view of its partitions as read now.
+
+        The session's database is an empty file in a temporary folder opened read-only, so the
+        SQL is read-only as locally (``CREATE TABLE`` fails); memory holds the tables the SQL
+        names, so a scan of a very large table is better done with ``pyarrow.dataset``.
+        """
+        with_data = self.tables_with_data()
+        if not with_data:
+            raise FileNotFoundError(f"no warehouse at {self.root} (no partition found): "
+                                    "materialize assets into it first")
+        try:
+            named = {t.lower() for t in duckdb.get_table_names(sql)}
+        except duckdb.Error:
+            named = set()  # executing it reports the error
+        with tempfile.TemporaryDirectory(prefix="dalek-sql-") as tmp:
+            db = str(Path(tmp) / "session.duckdb")
+            duckdb.connect(db).close()
+            con = duckdb.connect(db, read_only=True)
+            try:
+                for table in (t for t in with_data if t in named):
+                    con.register(table, self._snapshot(table))
+                cur = con.execute(sql)
+                names = [d[0] for d in cur.description] if cur.description else []
+                return names, cur.fetchall()
+            finally:
+                con.close()

@@ -48,10 +48,8 @@ from datetime import UTC, date, datetime, timedelta
 from pathlib import Path
 
 import numpy as np
-import openmeteo_requests
 import pandas as pd
 import requests
-import requests_cache
 from openmeteo_sdk.Variable import Variable
 from openmeteo_sdk.WeatherApiResponse import WeatherApiResponse
 from retry_requests import retry
@@ -157,6 +155,8 @@ def open_meteo_session(cache_path=None, expire_after=DEFAULT_EXPIRE, retries: in
     backoff_factor)``. ``expire_after`` defaults to a day (the README suggests an hour): past
     hours change only when the providers reprocess, and the pipeline asks once a day. See the
     module docstring for what is retried and what is cached."""
+    import requests_cache  # lazily, like openmeteo_requests: ~0.4 s each at every run start
+
     cache = requests_cache.CachedSession(
         str(cache_path) if cache_path is not None else "open-meteo",
         backend="sqlite" if cache_path is not None else "memory",
@@ -273,6 +273,8 @@ def _fetch_api(client, session, api: str, url: str, latitude: float, longitude: 
                start: date, end: date, variables: list[str], grid: pd.DatetimeIndex, *,
                api_key: str | None, timeout_s: float, max_retry_after_s: float,
                rate_limit_retries: int, range_fallback: bool = False) -> pd.DataFrame:
+    import openmeteo_requests
+
     params = {
         "latitude": float(latitude), "longitude": float(longitude),
         "start_date": start.isoformat(), "end_date": end.isoformat(),
@@ -386,6 +388,8 @@ def fetch_hourly(latitude: float, longitude: float, start_date, end_date, *, ses
     t0 = pd.Timestamp(datetime.combine(start, datetime.min.time(), tzinfo=UTC))
     t1 = pd.Timestamp(datetime.combine(end + timedelta(days=1), datetime.min.time(), tzinfo=UTC))
     grid = pd.date_range(t0, t1, freq="h", inclusive="left").as_unit("s")
+    import openmeteo_requests
+
     session = session if session is not None else open_meteo_session()
     client = openmeteo_requests.Client(session=session)
     common = dict(api_key=api_key, timeout_s=timeout_s, max_retry_after_s=max_retry_after_s,
