@@ -99,9 +99,15 @@ class DetectorResource(dg.ConfigurableResource):
         except ValueError as exc:  # say which setting asked for it
             raise dg.Failure(f"detector providers {self.providers!r} "
                              f"({PROVIDERS_ENV_VAR}): {exc}") from exc
-        return OnnxDetector(path, conf_threshold=self.conf_threshold,
-                            iou_threshold=self.iou_threshold, batch_size=self.batch_size,
-                            providers=providers)
+        try:
+            return OnnxDetector(path, conf_threshold=self.conf_threshold,
+                                iou_threshold=self.iou_threshold, batch_size=self.batch_size,
+                                providers=providers)
+        except ValueError as exc:
+            if "could not start" not in str(exc):
+                raise
+            raise dg.Failure(f"detector providers {self.providers!r} "
+                             f"({PROVIDERS_ENV_VAR}): {exc}") from exc
 
 
 class TrackerResource(dg.ConfigurableResource):

@@ -281,7 +281,7 @@ def _object_folders(store: ArchiveRoot, levels: list[_Level]
         key = (str(camera_day_key(got["camera"], got["day"]))
                if {"camera", "day"} <= got.keys() else None)
         folders.append(_Folder(path, "".join(f"{p}/" for p in rel),
-                               max(st.st_mtime_ns for _, st in files), key))
+                               max((st.st_mtime_ns for _, st in files), default=0), key))
     return folders, lambda folder: by_folder.get(folder, [])
 
 

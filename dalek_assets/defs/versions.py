@@ -28,6 +28,7 @@ import hashlib
 import importlib.util
 import json
 import os
+import sys
 import tempfile
 from collections.abc import Iterable, Mapping
 from functools import cache
@@ -120,31 +121,40 @@ def _strip_docstrings(tree: ast.Module) -> ast.Module:
 
 #: Parsing the ~60 modules' ASTs is ~0.7 s of every process that loads the code location (the
 #: code server and every run worker), so each module's result is kept on disk, keyed by a hash
-#: of the module's name and exact source bytes: content-addressed, so it is never stale.
+#: of the module's name and exact source bytes, of this deriving module's own source and of the
+#: Python version (``ast.dump`` differs between versions): content-addressed, so never stale.
 _CACHE_FILE = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") \
     / "dalek-assets" / "code-versions.json"
+_SALT = hashlib.sha256(Path(__file__).read_bytes()
+                       + repr(sys.version_info[:2]).encode()).hexdigest().encode()
 _used: dict[str, list] = {}
 
 
 @cache
 def _disk_cache() -> dict[str, list]:
     try:
-        return json.loads(_CACHE_FILE.read_text())
+        loaded = json.loads(_CACHE_FILE.read_text())
     except (OSError, ValueError):
         return {}
+    return loaded if isinstance(loaded, dict) else {}
 
 
 def _save_disk_cache() -> None:
     """Write this process's entries (atomic replace; a cache that cannot be written is skipped)."""
     if _used == _disk_cache():
         return
+    tmp = None
     try:
         _CACHE_FILE.parent.mkdir(parents=True, exist_ok=True)
         with tempfile.NamedTemporaryFile("w", dir=_CACHE_FILE.parent, delete=False) as fh:
+            tmp = Path(fh.name)
             json.dump(_used, fh)
-        os.replace(fh.name, _CACHE_FILE)
+        os.replace(tmp, _CACHE_FILE)
     except OSError:
         pass
+    finally:
+        if tmp is not None:
+            tmp.unlink(missing_ok=True)  # gone after the replace; left over after a failure
 
 
 @cache
@@ -154,7 +164,7 @@ def _parsed(name: str) -> tuple[str, frozenset[str]] | None:
     if path is None:
         return None
     source = path.read_bytes()
-    key = hashlib.sha256(f"{name}\0{path.name}\0".encode() + source).hexdigest()
+    key = hashlib.sha256(_SALT + f"\0{name}\0{path.name}\0".encode() + source).hexdigest()
     hit = _disk_cache().get(key)
     if hit is None:
         tree = ast.parse(source, filename=str(path))

@@ -304,9 +304,15 @@ class OnnxDetector:
         opts.inter_op_num_threads = 1
         opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
         src = model if isinstance(model, bytes) else str(model)
-        self.session = ort.InferenceSession(src, opts, providers=execution_providers(providers))
+        wanted = execution_providers(providers)
+        self.session = ort.InferenceSession(src, opts, providers=wanted)
         #: The providers the session actually uses, best first (recorded in the metadata).
         self.providers: list[str] = list(self.session.get_providers())
+        lost = [p for p in wanted if p != "CPUExecutionProvider" and p not in self.providers]
+        if lost:  # built in, but not usable here (no GPU, no CUDA libraries): never run silently
+            raise ValueError(f"onnxruntime could not start {', '.join(lost)} on this worker "
+                             f"(the session has {', '.join(self.providers)}); check its GPU and "
+                             "CUDA libraries")
 
         inp = self.session.get_inputs()[0]
         self.input_name: str = inp.name

@@ -31,6 +31,15 @@ spec:
             - {name: DALEK_WAREHOUSE, value: "s3://dalek-warehouse/warehouse"}
             - {name: DALEK_ARCHIVE, value: "s3://dalek-archive/archive"}
             - {name: DAGSTER_HOME, value: /opt/dagster/dagster_home}
+            # each worker rebuilds the instance (deploy/dagster-postgres.yaml) for its step: it
+            # needs the PostgreSQL connection as the webserver and daemon have it
+            - {name: DAGSTER_PG_HOST, value: dagster-postgresql}
+            - {name: DAGSTER_PG_PORT, value: "5432"}
+            - {name: DAGSTER_PG_USER, value: dagster}
+            - {name: DAGSTER_PG_DB, value: dagster}
+            - name: DAGSTER_PG_PASSWORD
+              valueFrom:
+                secretKeyRef: {name: dagster-postgresql-secret, key: postgresql-password}
           envFrom:
             - secretRef: {name: dalek-s3}
           resources:

@@ -21,6 +21,7 @@ source /project/dalek/venv/bin/activate
 export DAGSTER_HOME=/project/dalek/dagster_home        # its dagster.yaml: deploy/dagster-postgres.yaml
 export DALEK_WAREHOUSE=/project/dalek/warehouse DALEK_ARCHIVE=/project/dalek/archive
 export DALEK_EXECUTOR=dask
-# leave before the walltime, so that no step is cut off mid-way (the scheduler moves work)
+# retire before the walltime: a step still running then is lost with the worker and re-run
+# elsewhere by Dask, so keep the walltime well above one camera-day's detection (~72 min a core)
 exec dask worker "$1" --nworkers 2 --nthreads 1 --memory-limit 8GB \
     --local-directory "${TMPDIR:-/tmp}" --lifetime 23h50m --lifetime-stagger 5m
